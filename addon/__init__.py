@@ -1,0 +1,1 @@
+"""Blender side: everything that imports bpy."""

@@ -1,0 +1,1 @@
+"""The method, without bpy: plain numpy arrays in and out."""
