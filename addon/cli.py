@@ -1,2 +1,39 @@
-def main() -> int:
+"""The `footcontact` console command: headless jobs with the `bpy` module.
+
+Exit codes: 0 done, 1 the job failed (a clear one-line message, no traceback), 2 usage error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="footcontact", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser(
+        "demo",
+        help="run the pipeline on the project's own generated clip (a walk with a pivot turn and foot skate)",
+    )
+    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default: out/demo)")
+    demo.add_argument("--fps", type=float, default=30.0, help="frame rate of the generated clip")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "demo":
+            from .demo import run_demo
+
+            run_demo(args.out, fps=args.fps, log=print)
+    except (ValueError, OSError, RuntimeError) as err:
+        print(f"footcontact {args.command}: {err}", file=sys.stderr)
+        return 1
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""The generated clip has what the demo promises: a pivot turn, foot skate, sinking and floating."""
+
+import numpy as np
+
+from foot_contact_physics.core.procedural_walk import SOLE, procedural_walk
+
+
+def foot_track(motion, bone):
+    return motion.world_heads()[:, motion.skeleton.index(bone)]
+
+
+def test_walk_turns_left_by_the_requested_angle():
+    motion = procedural_walk(fps=30.0, seconds=6.0, turn_deg=90.0)
+    hips = foot_track(motion, "Hips")
+    start = hips[20] - hips[0]
+    end = hips[-1] - hips[-21]
+    turn = np.degrees(np.arctan2(np.cross(start[:2], end[:2]), start[:2] @ end[:2]))
+    assert 80.0 < turn < 100.0
+    assert motion.n_frames == 180 and motion.fps == 30.0
+
+
+def test_walk_has_deliberate_foot_artifacts():
+    motion = procedural_walk(skate=0.2)
+    toes = np.stack([foot_track(motion, "LeftToeBase"), foot_track(motion, "RightToeBase")], 1)
+    low = toes[..., 2] - SOLE < 0.03
+    slide = np.linalg.norm(np.diff(toes[..., :2], axis=0), axis=-1)[low[1:] & low[:-1]]
+    assert np.median(slide) * motion.fps > 0.05  # m/s: a planted toe that should not move does
+    sole = toes[..., 2].min(axis=1) - SOLE
+    assert sole.min() < -0.005 and sole.max() > 0.005  # sinks below and floats above the ground
+
+
+def test_no_skate_setting_reduces_the_slide():
+    def slide(skate):
+        motion = procedural_walk(skate=skate)
+        toe = foot_track(motion, "LeftToeBase")
+        low = toe[:, 2] - SOLE < 0.03
+        return np.linalg.norm(np.diff(toe[:, :2], axis=0), axis=1)[low[1:] & low[:-1]].mean()
+
+    assert slide(0.0) < slide(0.4)
