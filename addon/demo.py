@@ -49,8 +49,10 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
     write_seconds = time.perf_counter() - write_started
     after = world_heads(obj, frames)
     error_mm = float(np.abs(after - before).max() * 1000.0)
-    log(f"round trip: read {read_seconds * 1000:.1f} ms, write {write_seconds * 1000:.1f} ms, "
-        f"largest bone-head difference {error_mm:.2e} mm over {len(frames)} frames")
+    log(
+        f"round trip: read {read_seconds * 1000:.1f} ms, write {write_seconds * 1000:.1f} ms, "
+        f"largest bone-head difference {error_mm:.2e} mm over {len(frames)} frames"
+    )
 
     _export_bvh(obj, out_dir / "cleaned.bvh", motion)
     bpy.ops.wm.save_as_mainfile(filepath=str(out_dir / "demo.blend"), check_existing=False)
@@ -66,8 +68,10 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
         "read_ms": read_seconds * 1000.0,
         "write_ms": write_seconds * 1000.0,
         "seconds": time.perf_counter() - started,
-        "files": {k: str(out_dir / v) for k, v in
-                  (("source", "source.bvh"), ("cleaned", "cleaned.bvh"), ("blend", "demo.blend"))},
+        "files": {
+            k: str(out_dir / v)
+            for k, v in (("source", "source.bvh"), ("cleaned", "cleaned.bvh"), ("blend", "demo.blend"))
+        },
     }
     (out_dir / "report.json").write_text(json.dumps(report, indent=2))
     for path in (*report["files"].values(), out_dir / "report.json"):

@@ -1,0 +1,53 @@
+"""Load a BVH, FBX or .blend file into a fresh scene with Blender's own importers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+
+SUFFIXES = (".bvh", ".fbx", ".blend")
+
+
+def load_armature(path: str | Path, armature: str | None = None) -> bpy.types.Object:
+    """Reset to an empty scene, load `path`, and return the armature to work on.
+
+    For a .blend file, `armature` names the object; without it, the first armature with an action.
+    The scene's frame rate is the file's (BVH: its frame time; FBX: its header; .blend: the scene's).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise ValueError(f"{path.name}: unsupported file type '{suffix}' (use one of {', '.join(SUFFIXES)})")
+    if not path.is_file():
+        raise ValueError(f"{path}: file not found")
+    try:
+        result = _import(path, suffix)
+    except RuntimeError as err:  # the importers report errors by raising from the operator
+        lines = [ln.strip() for ln in str(err).splitlines() if ln.strip() and not ln.startswith("Location:")]
+        reason = lines[-1] if lines else "unreadable"
+        raise ValueError(f"{path.name}: Blender's importer could not read the file ({reason})") from None
+    if result != {"FINISHED"}:
+        raise ValueError(f"{path.name}: Blender's importer could not read the file")
+    candidates = [ob for ob in bpy.context.scene.objects if ob.type == "ARMATURE"]
+    if armature is not None:
+        candidates = [ob for ob in candidates if ob.name == armature]
+        if not candidates:
+            raise ValueError(f"{path.name}: no armature named '{armature}'")
+    animated = [ob for ob in candidates if ob.animation_data and ob.animation_data.action]
+    if not animated:
+        raise ValueError(f"{path.name}: no armature with an action (import a file with animation)")
+    obj = animated[0]
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def _import(path: Path, suffix: str) -> set[str]:
+    if suffix == ".blend":
+        return bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if suffix == ".bvh":
+        return bpy.ops.import_anim.bvh(
+            filepath=str(path), rotate_mode="NATIVE", update_scene_fps=True, update_scene_duration=True
+        )
+    return bpy.ops.import_scene.fbx(filepath=str(path), use_anim=True)
