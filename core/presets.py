@@ -95,6 +95,6 @@ def _check_scalar(value: Any, kind: type, spec: Field, where: str, name: str) ->
         raise PresetError(f"{where}: '{name}' must be {kind.__name__}, got {type(value).__name__} {value!r}")
     if spec.choices is not None and value not in spec.choices:
         raise PresetError(f"{where}: '{name}' = {value!r} is not one of {list(spec.choices)}")
-    if spec.low is not None and value < spec.low or spec.high is not None and value > spec.high:
+    if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):
         raise PresetError(f"{where}: '{name}' = {value!r} is out of range [{spec.low}, {spec.high}]")
     return value

@@ -72,7 +72,7 @@ def procedural_walk(
     `skate` is the fraction by which the root outruns the legs (0 = no deliberate slide).
     """
     sk = walk_skeleton()
-    n = int(round(seconds * fps))
+    n = round(seconds * fps)
     t = np.arange(n) / fps
     phase = 2 * np.pi * 0.9 * t  # 0.9 strides per second
     turn_mid = seconds / 2

@@ -18,7 +18,8 @@ def block_on_feet(half_width=0.5, height=1.0):
     for x in (-half_width, half_width):
         for y in (-half_width, half_width):
             placement = pin.SE3(np.eye(3), np.array([x, y, -height]))
-            frames.append(model.addFrame(pin.Frame(f"p{len(frames)}", root, 0, placement, pin.FrameType.OP_FRAME)))
+            frame = pin.Frame(f"p{len(frames)}", root, 0, placement, pin.FrameType.OP_FRAME)
+            frames.append(model.addFrame(frame))
     return model, frames
 
 
