@@ -10,8 +10,11 @@ uv sync --locked
 # Blender 4.2 LTS, for the legacy (pre-slot) action API.
 UV_PROJECT_ENVIRONMENT=.venv-blender42 uv sync --locked --no-default-groups --group dev --group blender42
 
-uv run --locked ruff check .
-uv run --locked ruff format --check .
+# The bpy wheels' own WHEEL files carry a cp39 tag, so `uv run` would reinstall bpy on every call
+# (and race with itself when tests start subprocesses): sync once above, then run without syncing.
+export UV_NO_SYNC=1
+uv run ruff check .
+uv run ruff format --check .
 
 run_pytest() {
     # pytest exits 5 when it collected no test: that is a broken suite, not a pass.
@@ -24,6 +27,6 @@ run_pytest() {
     return "$status"
 }
 
-run_pytest uv run --locked pytest
+run_pytest uv run pytest
 run_pytest env UV_PROJECT_ENVIRONMENT=.venv-blender42 \
-    uv run --locked --no-default-groups --group dev --group blender42 pytest -m blender_api
+    uv run --no-default-groups --group dev --group blender42 pytest -m blender_api
