@@ -9,6 +9,8 @@ source scripts/uv.sh
 uv sync --locked
 # Blender 4.2 LTS, for the legacy (pre-slot) action API.
 UV_PROJECT_ENVIRONMENT=.venv-blender42 uv sync --locked --no-default-groups --group dev --group blender42
+# Blender alone (no Pinocchio, OSQP, scipy): where the built extension is installed and must bring them.
+bash scripts/sync_bare_env.sh
 
 # The bpy wheels' own WHEEL files carry a cp39 tag, so `uv run` would reinstall bpy on every call
 # (and race with itself when tests start subprocesses): sync once above, then run without syncing.
