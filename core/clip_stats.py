@@ -57,7 +57,7 @@ def clip_stats(
             for r in limits["common_rates"]
             if r < fps and not _implausible(_measures(root, foot_points, r), limits)
         ]
-        offer = f"; try --fps {plausible[-1]:g}" if plausible else ""
+        offer = f"; try --fps {plausible[-1]:g} or lower" if plausible else ""
         warning = (
             f"speeds look {scale:.1f}x too high for {fps:g} fps (root {measures['root_p95']:.1f} m/s, "
             f"feet {measures['foot_p99']:.1f} m/s, vertical acceleration {measures['vacc_p95']:.0f} m/s^2): "

@@ -2,8 +2,9 @@
 
 The project's own clip (for the demo and for tests that must run without the shared mocap): a
 humanoid armature with BVH-style bone names, in metres, Blender world (z up, facing -y). It walks
-forward, turns sharply on a planted foot, and walks on; its root moves faster than its legs can
-carry it (foot skate) and its height ignores the ground now and then (sinking and floating).
+forward, slows, turns sharply while one foot stays planted and pivots about the vertical, and walks
+on. Feet are placed on footsteps and the legs reach them by two-bone IK, so a clean clip has planted
+feet; then the artifacts are added on purpose: planted feet slide (`skate`), and sink and float.
 """
 
 from __future__ import annotations
@@ -65,64 +66,187 @@ def procedural_walk(
     turn_deg: float = 90.0,
     turn_seconds: float = 0.5,
     skate: float = 0.2,
+    sink: float = 0.012,
     seed: int = 0,
 ) -> Motion:
-    """Walk forward, pivot by `turn_deg` [deg] (left, about +z) over `turn_seconds` halfway, walk on.
+    """Walk forward, pivot left by `turn_deg` [deg] about +z over `turn_seconds` [s] halfway, walk on.
 
-    `skate` is the fraction by which the root outruns the legs (0 = no deliberate slide).
+    `skate` [m/s per m/s of walking speed]: how fast a planted foot slides; `sink` [m]: amplitude of
+    the planted feet's error in height (below and above the ground).
     """
     sk = walk_skeleton()
     n = round(seconds * fps)
     t = np.arange(n) / fps
-    phase = 2 * np.pi * 0.9 * t  # 0.9 strides per second
-    turn_mid = seconds / 2
-    heading = np.deg2rad(turn_deg) * _smoothstep((t - turn_mid + turn_seconds / 2) / turn_seconds)
-    # During the turn the body slows to a near stop on its planted foot: a pivot, not a curve.
-    speed = 1.05 * (1 + skate) * (1 - 0.85 * np.exp(-(((t - turn_mid) / (0.6 * turn_seconds)) ** 2)))
-    stride = 1 - 0.85 * np.exp(-(((t - turn_mid) / (0.6 * turn_seconds)) ** 2))
-
-    pitch = {
-        "LeftUpLeg": -0.35 * stride * np.sin(phase),
-        "RightUpLeg": 0.35 * stride * np.sin(phase),
-        "LeftLeg": 0.55 * stride * np.clip(np.sin(phase - 1.2), 0, None) + 0.05,
-        "RightLeg": 0.55 * stride * np.clip(np.sin(phase - 1.2 + np.pi), 0, None) + 0.05,
-        "LeftFoot": 0.15 * stride * np.sin(phase + 0.5),
-        "RightFoot": -0.15 * stride * np.sin(phase + 0.5),
-        "LeftArm": 0.25 * stride * np.sin(phase),
-        "RightArm": -0.25 * stride * np.sin(phase),
-        "LeftForeArm": np.full(n, -0.3),
-        "RightForeArm": np.full(n, -0.3),
-        "Spine": np.full(n, 0.04),
-    }
-    rotations = np.tile([1.0, 0.0, 0.0, 0.0], (n, len(sk.names), 1))
-    for name, angle in pitch.items():
-        rotations[:, sk.index(name)] = _quat_wxyz(Rotation.from_rotvec(np.outer(angle, [1.0, 0.0, 0.0])))
-    hips = sk.index("Hips")
-    rotations[:, hips] = _quat_wxyz(Rotation.from_rotvec(np.outer(heading, [0.0, 1.0, 0.0])))
-
-    forward = np.column_stack([np.sin(heading), -np.cos(heading), np.zeros(n)])
-    path = np.cumsum(forward * (speed / fps)[:, None], axis=0)
-    motion = Motion(sk, np.zeros((n, len(sk.names), 3)), rotations, np.ones((n, len(sk.names), 3)), fps, 1)
-    motion.locations[:, hips] = path @ sk.rest[hips, :3, :3]  # world delta -> rest frame of the root
-    lowest = _lowest_foot_point(motion)
+    gait = _Gait(seconds, turn_deg, turn_seconds)
     rng = np.random.default_rng(seed)
-    artifact = 0.012 * np.sin(2 * np.pi * 0.4 * t) + 0.002 * rng.standard_normal(n)  # sink and float
-    motion.locations[:, hips] += np.outer(artifact - lowest, [0.0, 0.0, 1.0]) @ sk.rest[hips, :3, :3]
+    height_error = sink * np.sin(2 * np.pi * 0.4 * t) + 0.1 * sink * rng.standard_normal(n)
+
+    pose = np.repeat(sk.rest[None], n, axis=0)  # armature-space pose matrices, filled bone by bone
+    yaw = _rz(gait.heading(t))
+    pelvis = gait.pelvis(t)
+    for b, name in enumerate(sk.names):
+        swing = _arm_swing(name, gait.phase(t), gait.stride_scale(t))
+        pose[:, b, :3, :3] = yaw @ _rx(swing) @ sk.rest[b, :3, :3]
+    hips = sk.index("Hips")
+    pose[:, hips, :3, 3] = pelvis
+    for side, sign in (("Left", 1.0), ("Right", -1.0)):
+        ankle, foot_yaw = gait.foot(t, sign, skate, height_error)
+        _place_leg(sk, pose, side, ankle, _rz(foot_yaw), yaw)
+    motion = _motion_from_pose(sk, pose, fps)
     motion.name = "walk_pivot_turn"
     return motion
 
 
-def _lowest_foot_point(motion: Motion) -> np.ndarray:
-    """(F,) height [m] of the lowest sole point (toe heads and tails, ankles) above z = 0."""
-    pose = motion.pose_matrices()
-    sk = motion.skeleton
-    pts = []
-    for side in ("Left", "Right"):
-        toe = sk.index(f"{side}ToeBase")
-        pts.append(pose[:, toe, :3, 3] - [0, 0, SOLE])
-        pts.append(pose[:, toe, :3, 3] + pose[:, toe, :3, 1] * sk.lengths[toe] - [0, 0, SOLE])
-        pts.append(pose[:, sk.index(f"{side}Foot"), :3, 3] - [0, 0, 0.08])
-    return np.min(np.stack(pts, 1)[..., 2], axis=1)
+class _Gait:
+    """Timing and paths of the walk: heading, pelvis path, footsteps (world, metres, seconds)."""
+
+    stride = 1.0  # s per stride (two steps)
+    stance = 0.6  # fraction of a stride a foot is down
+    speed = 1.0  # m/s away from the turn
+    ankle_height = 0.08  # m, flat foot on the ground
+    ball_to_ankle = 0.13  # m, horizontal, in the rest pose
+
+    def __init__(self, seconds: float, turn_deg: float, turn_seconds: float) -> None:
+        # The turn happens in the middle of a stance of the left foot, which pivots on its ball.
+        self.turn_mid = (np.floor(seconds / 2 / self.stride) + self.stance / 2) * self.stride
+        self.turn = np.deg2rad(turn_deg)
+        self.turn_seconds = turn_seconds
+        dense = np.linspace(0, seconds + self.stride, 4000)
+        forward = np.column_stack([np.sin(self.heading(dense)), -np.cos(self.heading(dense))])
+        step = np.gradient(dense)[:, None] * self.speed * self.stride_scale(dense)[:, None] * forward
+        self._dense, self._path = dense, np.cumsum(step, axis=0)
+
+    def heading(self, t: np.ndarray) -> np.ndarray:
+        """Yaw [rad] about +z; 0 faces -y."""
+        return self.turn * _smoothstep((t - self.turn_mid + self.turn_seconds / 2) / self.turn_seconds)
+
+    def stride_scale(self, t: np.ndarray) -> np.ndarray:
+        """1 while walking, near 0 at the turn, where the body nearly stops on its planted foot."""
+        return 1 - 0.9 * np.exp(-(((t - self.turn_mid) / (0.8 * self.turn_seconds)) ** 2))
+
+    def phase(self, t: np.ndarray) -> np.ndarray:
+        return 2 * np.pi * t / self.stride
+
+    def ground_path(self, t: np.ndarray) -> np.ndarray:
+        """(F, 2) horizontal pelvis position [m]."""
+        return np.column_stack([np.interp(t, self._dense, self._path[:, i]) for i in range(2)])
+
+    def pelvis(self, t: np.ndarray) -> np.ndarray:
+        bob = 0.015 * np.cos(2 * self.phase(t)) * self.stride_scale(t)
+        return np.column_stack([self.ground_path(t), 0.85 + bob])
+
+    def foot(self, t: np.ndarray, sign: float, skate: float, height_error: np.ndarray):
+        """Ankle track (F, 3) and foot yaw (F,) of the left (sign +1) or right (-1) foot.
+
+        A planted foot turns with the body about the ball of the foot (a pivot), as people do.
+        """
+        offset = 0.0 if sign > 0 else 0.5  # the right foot is half a stride behind
+        cycle = t / self.stride + offset
+        k = np.floor(cycle)
+        u = cycle - k  # 0..1 within this foot's stride; down while u < stance
+        down = u < self.stance
+        lift_off = (k + self.stance - offset) * self.stride
+        landing = (k + 1 - offset) * self.stride
+        s = _smoothstep((u - self.stance) / (1 - self.stance))
+        start, end = self._planted_ankle(k, lift_off, sign), self._planted_ankle(k + 1, landing, sign)
+        ankle = np.where(
+            down[:, None], self._planted_ankle(k, t, sign), (1 - s)[:, None] * start + s[:, None] * end
+        )
+        yaw = np.where(down, self.heading(t), (1 - s) * self.heading(lift_off) + s * self.heading(landing))
+        # The planted foot slides along the walking direction, faster the faster the walk.
+        mid = (k + self.stance / 2 - offset) * self.stride
+        slide = skate * self.speed * self.stride_scale(t) * (t - mid) * down
+        ankle = ankle + slide[:, None] * np.column_stack([np.sin(yaw), -np.cos(yaw)])
+        z = self.ankle_height + 0.09 * np.sin(np.pi * s) * ~down + down * height_error
+        return np.column_stack([ankle, z]), yaw
+
+    def _planted_ankle(self, k: np.ndarray, t: np.ndarray, sign: float) -> np.ndarray:
+        """(F, 2) ankle of step `k` at time `t`: its ball stays put while the foot yaws with the body."""
+        offset = 0.0 if sign > 0 else 0.5
+        mid = (k + self.stance / 2 - offset) * self.stride
+        ball = self._footstep(mid, sign) - self.ball_to_ankle * _heading_vector(self.heading(mid))
+        return ball + self.ball_to_ankle * _heading_vector(self.heading(t))
+
+    def _footstep(self, t_mid: np.ndarray, sign: float) -> np.ndarray:
+        yaw = self.heading(t_mid)
+        lateral = np.column_stack([np.cos(yaw), np.sin(yaw)]) * (0.09 * sign)
+        return self.ground_path(t_mid) + lateral
+
+
+def _heading_vector(yaw: np.ndarray) -> np.ndarray:
+    """(F, 2) unit horizontal vector pointing backwards (+y at yaw 0): from the ball to the ankle."""
+    return np.column_stack([-np.sin(yaw), np.cos(yaw)])
+
+
+def _arm_swing(name: str, phase: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Pitch [rad] about the lateral axis of arms and spine (legs are placed by IK)."""
+    sign = 1.0 if name.startswith("Left") else -1.0
+    if name.endswith("Arm") and "Fore" not in name:
+        return 0.25 * sign * np.sin(phase) * scale
+    if name.endswith("ForeArm"):
+        return 0.25 * sign * np.sin(phase) * scale - 0.3
+    if name == "Spine":
+        return np.full_like(phase, 0.04)
+    return np.zeros_like(phase)
+
+
+def _place_leg(sk: Skeleton, pose: np.ndarray, side: str, ankle: np.ndarray, foot_rot, body_rot) -> None:
+    """Two-bone IK: thigh and shin reach `ankle` (F, 3), knee bending forward; foot and toe flat."""
+    thigh, shin, foot, toe = (sk.index(side + b) for b in ("UpLeg", "Leg", "Foot", "ToeBase"))
+    hips = sk.index("Hips")
+    body = pose[:, hips, :3, :3] @ sk.rest[hips, :3, :3].T
+    hip = pose[:, hips, :3, 3] + body @ (sk.rest_heads[thigh] - sk.rest_heads[hips])
+    l1, l2 = sk.lengths[thigh], sk.lengths[shin]
+    reach = ankle - hip
+    d = np.clip(np.linalg.norm(reach, axis=1), 0.3 * (l1 + l2), 0.999 * (l1 + l2))
+    u = reach / np.linalg.norm(reach, axis=1, keepdims=True)
+    forward = body_rot[:, :, 1] * -1.0  # the body faces its -y
+    bend = forward - u * np.sum(forward * u, axis=1, keepdims=True)
+    bend /= np.linalg.norm(bend, axis=1, keepdims=True)
+    cos_hip = np.clip((l1 * l1 + d * d - l2 * l2) / (2 * l1 * d), -1, 1)
+    knee = hip + l1 * (cos_hip[:, None] * u + np.sqrt(1 - cos_hip**2)[:, None] * bend)
+    ankle_reached = hip + u * d[:, None]
+    lateral = body_rot[:, :, 0]
+    for bone, start, end in ((thigh, hip, knee), (shin, knee, ankle_reached)):
+        y = (end - start) / np.linalg.norm(end - start, axis=1, keepdims=True)
+        x = lateral - y * np.sum(lateral * y, axis=1, keepdims=True)
+        x /= np.linalg.norm(x, axis=1, keepdims=True)
+        pose[:, bone, :3, :3] = np.stack([x, y, np.cross(x, y)], axis=2) @ _rest_twist(sk, bone)
+    for bone in (foot, toe):
+        pose[:, bone, :3, :3] = foot_rot @ sk.rest[bone, :3, :3]
+
+
+def _rest_twist(sk: Skeleton, bone: int) -> np.ndarray:
+    """The bone's rest rotation relative to the frame (x lateral, y along the bone) built in IK."""
+    rest = sk.rest[bone, :3, :3]
+    y = rest[:, 1]
+    x = np.array([1.0, 0.0, 0.0]) - y * y[0]
+    x /= np.linalg.norm(x)
+    frame = np.column_stack([x, y, np.cross(x, y)])
+    return frame.T @ rest
+
+
+def _motion_from_pose(sk: Skeleton, pose: np.ndarray, fps: float) -> Motion:
+    """Pose bases from armature-space pose rotations and the root position (children follow)."""
+    n, b = pose.shape[:2]
+    rotations = np.empty((n, b, 3, 3))
+    for i, p in enumerate(sk.parents):
+        rest = sk.rest[i, :3, :3]
+        parent_frame = rest if p < 0 else pose[:, p, :3, :3] @ sk.rest[p, :3, :3].T @ rest
+        rotations[:, i] = np.swapaxes(parent_frame, -1, -2) @ pose[:, i, :3, :3]
+    locations = np.zeros((n, b, 3))
+    root = int(np.flatnonzero(sk.parents < 0)[0])
+    locations[:, root] = (pose[:, root, :3, 3] - sk.rest_heads[root]) @ sk.rest[root, :3, :3]
+    quats = _quat_wxyz(Rotation.from_matrix(rotations.reshape(-1, 3, 3))).reshape(n, b, 4)
+    return Motion(sk, locations, quats, np.ones((n, b, 3)), fps, 1)
+
+
+def _rz(angle: np.ndarray) -> np.ndarray:
+    return Rotation.from_rotvec(np.outer(angle, [0.0, 0.0, 1.0])).as_matrix()
+
+
+def _rx(angle: np.ndarray) -> np.ndarray:
+    return Rotation.from_rotvec(np.outer(angle, [1.0, 0.0, 0.0])).as_matrix()
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:

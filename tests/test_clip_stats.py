@@ -1,5 +1,7 @@
 """Clip statistics and the frame-rate warning on the generated walk."""
 
+import re
+
 import numpy as np
 
 from foot_contact_physics.core.clip_stats import clip_stats
@@ -26,7 +28,9 @@ def test_a_lying_rate_is_warned_and_the_true_rate_offered():
     root, feet = tracks()
     stats = clip_stats(root, feet, 120.0)
     assert stats.frame_rate_warning is not None
-    assert "--fps 30" in stats.frame_rate_warning
+    offered = float(re.search(r"--fps ([0-9.]+) or lower", stats.frame_rate_warning).group(1))
+    assert 30.0 <= offered < 120.0
+    assert clip_stats(root, feet, offered).frame_rate_warning is None
     assert np.isclose(stats.root_speed["p95"], 4 * clip_stats(root, feet, 30.0).root_speed["p95"])
 
 

@@ -37,3 +37,22 @@ def test_no_skate_setting_reduces_the_slide():
         return np.linalg.norm(np.diff(toe[:, :2], axis=0), axis=1)[low[1:] & low[:-1]].mean()
 
     assert slide(0.0) < slide(0.4)
+
+
+def test_clean_walk_pivots_on_the_ball_of_a_planted_foot():
+    motion = procedural_walk(skate=0.0, sink=0.0, turn_deg=90.0)
+    heads = motion.world_heads()
+    names = motion.skeleton.names
+    ankle, ball = heads[:, names.index("LeftFoot")], heads[:, names.index("LeftToeBase")]
+    yaw = np.unwrap(np.arctan2(ankle[:, 0] - ball[:, 0], ankle[:, 1] - ball[:, 1]))
+    planted = ankle[:, 2] < ankle[:, 2].min() + 1e-6
+    turning = int(np.argmax(np.abs(np.diff(yaw))))
+    assert planted[turning] and planted[turning + 1]
+    # the stance around the fastest turn: consecutive planted frames
+    lo, hi = turning, turning + 1
+    while lo > 0 and planted[lo - 1]:
+        lo -= 1
+    while hi < len(planted) - 1 and planted[hi + 1]:
+        hi += 1
+    assert np.degrees(abs(yaw[hi] - yaw[lo])) > 85.0
+    assert np.ptp(ball[lo : hi + 1], axis=0).max() < 1e-6  # the ball does not slide
