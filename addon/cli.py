@@ -19,6 +19,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default: out/demo)")
     demo.add_argument("--fps", type=float, default=30.0, help="frame rate of the generated clip")
+    inspect = sub.add_parser(
+        "inspect", help="report the rig, character, clip statistics and ghost force of files"
+    )
+    inspect.add_argument("files", nargs="+", type=Path, help="BVH, FBX or .blend files")
+    inspect.add_argument("--fps", type=float, help="frame rate override (the file's header may lie)")
+    inspect.add_argument("--mass", type=float, help="total mass in kg (default from the character preset)")
+    inspect.add_argument("--json", action="store_true", help="print one JSON document instead of text")
     return parser
 
 
@@ -29,6 +36,10 @@ def main(argv: list[str] | None = None) -> int:
             from .demo import run_demo
 
             run_demo(args.out, fps=args.fps, log=print)
+        elif args.command == "inspect":
+            from .inspect_command import run_inspect
+
+            return 1 if run_inspect(args.files, args.fps, args.mass, args.json, log=print) else 0
     except (ValueError, OSError, RuntimeError) as err:
         print(f"footcontact {args.command}: {err}", file=sys.stderr)
         return 1

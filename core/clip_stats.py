@@ -47,11 +47,6 @@ def clip_stats(
     measures = _measures(root, foot_points, fps)
     warning = None
     if frames >= 4 and _implausible(measures, limits):
-        scale = max(
-            measures["root_p95"] / limits["root_speed_p95_max"],
-            measures["foot_p99"] / limits["foot_speed_p99_max"],
-            np.sqrt(measures["vacc_p95"] / limits["root_vertical_accel_p95_max"]),
-        )
         plausible = [
             r
             for r in limits["common_rates"]
@@ -59,7 +54,7 @@ def clip_stats(
         ]
         offer = f"; try --fps {plausible[-1]:g} or lower" if plausible else ""
         warning = (
-            f"speeds look {scale:.1f}x too high for {fps:g} fps (root {measures['root_p95']:.1f} m/s, "
+            f"motion too fast to be human at {fps:g} fps (root {measures['root_p95']:.1f} m/s, "
             f"feet {measures['foot_p99']:.1f} m/s, vertical acceleration {measures['vacc_p95']:.0f} m/s^2): "
             f"the file's frame rate may be wrong{offer}"
         )
