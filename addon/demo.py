@@ -1,7 +1,8 @@
 """`footcontact demo`: the pipeline, as far as it exists, on the project's own generated clip.
 
 Stages today: generate a walk with a sharp pivot turn and deliberate foot skate -> build its armature
--> key it as the source action -> export source.bvh -> read the action back into arrays -> write the
+-> key it as the source action -> export source.bvh -> read the action back into arrays -> build
+the simulated character and its reference, measure the clip (contacts, ghost force) -> write the
 arrays as a NEW action (the exact round trip every later stage relies on) -> check Blender's own
 evaluation of both actions agrees -> export cleaned.bvh, save demo.blend, write report.json.
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..core.inspection import inspect_motion
 from ..core.procedural_walk import procedural_walk
 from .action_io import read_motion, write_action
 from .armature_build import build_armature
@@ -43,6 +45,12 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
     read_seconds = time.perf_counter() - read_started
     frames = range(read.frame_start, read.frame_end + 1)
     before = world_heads(obj, frames)
+    inspection = inspect_motion(read).report()
+    ghost = inspection["ghost_force"]
+    log(
+        f"character: {inspection['dof']} DOF, {inspection['total_mass_kg']:g} kg; ghost force of the source "
+        f"median {ghost['median_pct']:.1f}%, p95 {ghost['p95_pct']:.1f}% of body weight"
+    )
 
     write_started = time.perf_counter()
     cleaned = write_action(obj, read, f"{source.name}.physics")
@@ -61,7 +69,8 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
         "frames": motion.n_frames,
         "fps": fps,
         "bones": motion.n_bones,
-        "stages": ["generate", "bake source", "read", "write new action"],
+        "stages": ["generate", "bake source", "read", "character and reference", "write new action"],
+        "source": inspection,
         "source_action": source.name,
         "cleaned_action": cleaned.name,
         "round_trip_max_error_mm": error_mm,
