@@ -1,0 +1,151 @@
+"""The foot contacts as QP blocks: friction-pyramid force columns, velocity-cone rows, force bounds.
+
+Reads a `ContactLayout` and, every step, the points' kinematics; keeps two pieces of state:
+- per force point an activation in [0, 1] that ramps towards the schedule (TSID-style smooth
+  contact switching): the generators' upper bound is activation * gate * max force, where the gate
+  fades from 1 to 0 as the simulated point rises from `gap_full` to `gap_zero` above the ground, so a
+  point that is scheduled down but is not near the ground cannot push;
+- per cone site an anchor: where it touched down, on the ground. The velocity-cone rows are
+  (paper eq. 4) V^T J qdd + V^T dJ v + dV^T J v >= l_c with the Baumgarte-style lower bound
+  l_c = -stiffness * V^T (p - anchor) - damping * V^T v: a point that slid or sank out of its cone
+  is pushed back, a point inside it may move as the cone allows. A site higher than the case's
+  touch tolerance (or switched off) drags its anchor along, so it lands where it comes down.
+
+Pyramids turn with their foot's heading (heel -> toe, projected on the ground), so every direction
+is linear in the per-foot heading (cos, sin) and is one product with a constant matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cones import friction_pyramid
+from .contact_cases import ContactLayout
+from .point_kinematics import PointKinematics, Projector
+
+_QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (cos, sin) @ this = (-sin, cos)
+
+
+@dataclass(frozen=True)
+class ForceLimits:
+    """Bounds of the friction-pyramid coefficients lambda [N] and how they switch."""
+
+    max_body_weights: float  # upper bound of one coefficient, in body weights
+    ramp_on: float  # [s] activation 0 -> 1 when the schedule switches a point on (0: at once)
+    ramp_off: float  # [s] activation 1 -> 0 when it switches off
+    gap_full: float  # [m] height above ground up to which the full bound holds
+    gap_zero: float  # [m] height from which the bound is zero
+
+
+def heading_matrix(local: np.ndarray, foot: np.ndarray, n_feet: int) -> np.ndarray:
+    """K (3R, 2F + 1): world directions = K @ [cos_0, sin_0, ..., cos_F-1, sin_F-1, 1].
+
+    `local` (R, 3) are directions in a foot's heading frame (forward, left, up), `foot` (R,) theirs.
+    """
+    k = np.zeros((len(local), 3, 2 * n_feet + 1))
+    r = np.arange(len(local))
+    fwd, left, up = local.T
+    k[r, 0, 2 * foot], k[r, 0, 2 * foot + 1] = fwd, -left
+    k[r, 1, 2 * foot], k[r, 1, 2 * foot + 1] = left, fwd
+    k[r, 2, -1] = up
+    return k.reshape(-1, 2 * n_feet + 1)
+
+
+class FootContacts:
+    """Contact blocks of a layout; its points (`joints`, `local`) come first in the shared kinematics.
+
+    Point order: force points, cone sites, toes, heels. After `update`: `gen_rows` (n_lambda, nv)
+    with J_c^T L = gen_rows^T (unit generators), `gen_dirs` (n_lambda, 3), `force_upper`
+    (n_lambda,) [N], `cone_rows` (R, nv) and `cone_lower` (R,) [m/s^2] (-inf on rows switched off).
+    """
+
+    def __init__(self, layout: ContactLayout, limits: ForceLimits, body_weight: float, ground: float = 0.0):
+        self.layout, self.limits, self.ground = layout, limits, ground
+        self.max_force = limits.max_body_weights * body_weight
+        self._inv_gap_band = 1.0 / max(limits.gap_zero - limits.gap_full, 1e-9)
+        case, pts = layout.case, layout.points
+        force = [pts[i] for i in layout.force_points]
+        ends = [pts[i] for i in layout.toe] + [pts[i] for i in layout.heel]
+        self.joints = np.array(
+            [p.joint for p in force] + [s.joint for s in layout.sites] + [p.joint for p in ends]
+        )
+        self.local = np.array(
+            [p.local for p in force] + [s.local for s in layout.sites] + [p.local for p in ends]
+        )
+        n_f, n_s, n_feet = len(force), len(layout.sites), len(layout.feet)
+        self._site = n_f + np.arange(n_s)
+        self.toe_point = n_f + n_s + np.arange(n_feet)
+        self.heel_point = self.toe_point + n_feet
+        self.sides = k = case.friction_sides
+        self.n_lambda = n_f * k
+        self.n_rows = layout.n_rows
+        self.gen_point = np.repeat(np.arange(n_f), k)
+        self.row_point = self._site[layout.row_site]
+        gen_local = np.tile(friction_pyramid(case.mu, k).T, (n_f, 1))
+        row_foot = np.array([layout.sites[s].foot for s in layout.row_site], dtype=int)
+        feet = np.concatenate([np.repeat(layout.force_foot, k), row_foot]).astype(int)
+        self._heading_t = heading_matrix(
+            np.concatenate([gen_local, layout.row_normal]), feet, n_feet
+        ).T.copy()
+        self._diff = np.zeros((n_feet, len(self.joints)))  # heel -> toe of each foot
+        self._diff[np.arange(n_feet), self.toe_point] = 1.0
+        self._diff[np.arange(n_feet), self.heel_point] = -1.0
+        self._force_idx = layout.force_points
+        self._row_source = np.array([layout.sites[s].source for s in layout.row_site], dtype=int)
+        self._dir_basis = np.zeros((2, 2 * n_feet + 1))  # rows: heading (cos, sin, ..., 1), its rate
+        self._dir_basis[0, -1] = 1.0
+        self._projector: Projector | None = None
+        self.activation = np.zeros(n_f)
+        self.anchor = np.zeros((self.n_rows, 3))  # per cone row, its site's anchor
+        self.gen_rows = self.cone_rows = np.zeros((0, 0))
+        self.gen_dirs = np.zeros((self.n_lambda, 3))
+        self.force_upper = np.zeros(self.n_lambda)
+        self.cone_lower = np.zeros(self.n_rows)
+        self.row_active = np.zeros(self.n_rows, dtype=bool)
+
+    def reset(self, kin: PointKinematics, active: np.ndarray) -> None:
+        """Start from the schedule `active` (n_points,) bool: activations at once, anchors below."""
+        self._projector = kin.projector(np.concatenate([self.gen_point, self.row_point]))
+        self.activation = np.asarray(active, dtype=float)[self._force_idx]
+        self.anchor = kin.position[self.row_point].copy()
+        self.anchor[:, 2] = self.ground
+
+    def update(self, kin: PointKinematics, active: np.ndarray, dt: float) -> None:
+        """Advance ramps and anchors by `dt` [s], then build the blocks from `kin` (updated)."""
+        lim, case, nl = self.limits, self.layout.case, self.n_lambda
+        up = dt / lim.ramp_on if lim.ramp_on > 0 else 1.0
+        down = dt / lim.ramp_off if lim.ramp_off > 0 else 1.0
+        step = np.where(active[self._force_idx], up, -down)
+        self.activation = np.minimum(np.maximum(self.activation + step, 0.0), 1.0)
+        # per-foot heading (cos, sin) of heel -> toe; its rate is yaw_rate * (-sin, cos)
+        f = (self._diff @ kin.position)[:, :2]
+        df = (self._diff @ kin.velocity)[:, :2]
+        norm2 = np.maximum((f * f).sum(1), 1e-12)
+        cs = f / np.sqrt(norm2)[:, None]
+        left = cs @ _QUARTER_TURN
+        yaw_rate = (left * df).sum(1) * np.sqrt(1.0 / norm2)
+        self._dir_basis[0, :-1] = cs.reshape(-1)
+        self._dir_basis[1, :-1] = (left * yaw_rate[:, None]).reshape(-1)
+        both = self._dir_basis @ self._heading_t  # (2, 3R): directions, their rates
+        dirs = both[0].reshape(-1, 3)
+        rows, drift = self._projector.project(dirs)
+        self.gen_dirs, self.gen_rows = dirs[:nl], rows[:nl]
+        height = kin.position[: len(self.activation), 2] - self.ground  # force points come first
+        gate = np.minimum(np.maximum((lim.gap_zero - height) * self._inv_gap_band, 0.0), 1.0)
+        self.force_upper = np.repeat(self.activation * gate * self.max_force, self.sides)
+        # velocity cones; anchors follow points that are off or not touching
+        self.row_active = active[self._row_source]
+        pos, vel = kin.position[self.row_point], kin.velocity[self.row_point]
+        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~self.row_active
+        np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
+        n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
+        rate = n * (case.stiffness * (pos - self.anchor) + case.damping * vel) + dn * vel
+        lower = -rate.sum(1) - drift[nl:]
+        self.cone_rows = rows[nl:]
+        self.cone_lower = np.where(self.row_active, lower, -np.inf)
+
+    def forces(self, lam: np.ndarray) -> np.ndarray:
+        """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""
+        return (self.gen_dirs * lam[:, None]).reshape(-1, self.sides, 3).sum(1)

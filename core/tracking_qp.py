@@ -1,0 +1,354 @@
+"""The per-step tracking QP (paper section 6, eqs 6-11), solved with OSQP on a fixed pattern.
+
+Variables (condensed form): x = [qdd (nv), lambda / scale (n_lambda)]; the full form appends
+tau / torque_scale (nv - 6). Objective (halved):
+
+    w_t |qdd - qdd_d|^2 + w_c |lambda|^2 + sum_k w_k |J_k qdd + dJ_k v - pdd_k,d|^2,
+    qdd_d = kp (q_r - q) + kd (v_r - v) + a_r   (q_r - q = pin.difference(q, q_r)),
+
+k over the end effectors (left foot, right foot, head; 6D, world-aligned). Constraints:
+root rows of M qdd + h = J_c^T L lambda (all rows with S^T tau in the full form), divided by the
+total mass so that they read in m/s^2 like the others; 0 <= lambda <= upper (ramped, see
+contact_constraints); velocity-cone rows >= l_c; joint acceleration bounds. OSQP stops at eps ~1e-4,
+so a row holds to about 1e-3 m/s^2: the cone rows and joint bounds are tightened by `margin` in the
+QP and hold exactly. Torques are recovered after the solve as tau = (RNEA(q, v, qdd) - J_c^T f)[6:],
+with the root accelerations first corrected so that the root rows hold exactly.
+
+A step whose QP is not solved is retried without the velocity cones, then without the joint bounds;
+`StepResult.relaxed` names what was dropped and `solved` says whether any attempt succeeded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import lapack
+
+from .contact_cases import ContactLayout
+from .contact_constraints import FootContacts, ForceLimits
+from .point_kinematics import PointKinematics, support_columns
+from .presets import PRESETS_DIR, Field, load_preset
+from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
+
+END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
+
+QP_SCHEMA = {
+    "form": Field(str, choices=("condensed", "full")),
+    "tracking": {"weight": Field(float, low=0.0), "kp": Field(float, low=0.0), "kd": Field(float, low=0.0)},
+    "end_effectors": {
+        **{role: Field(float, low=0.0) for role in END_EFFECTOR_ROLES},
+        "kp": Field(float, low=0.0),
+        "kd": Field(float, low=0.0),
+    },
+    "forces": {
+        "weight": Field(float, low=0.0),
+        "scale": Field(float, low=1e-6),
+        "torque_scale": Field(float, low=1e-6),
+        "max_body_weights": Field(float, low=0.0),
+        "ramp_on": Field(float, low=0.0),
+        "ramp_off": Field(float, low=0.0),
+        "gap_full": Field(float, low=0.0),
+        "gap_zero": Field(float, low=0.0),
+    },
+    "solver": {
+        "eps_abs": Field(float, low=1e-12, high=1.0),
+        "eps_rel": Field(float, low=0.0, high=1.0),
+        "max_iter": Field(int, low=1),
+        "polish": Field(bool),
+        "check_termination": Field(int, low=1),
+        "rho": Field(float, low=1e-9),
+        "adaptive_rho": Field(bool),
+        "scaling": Field(int, low=0, high=100),
+        "margin": Field(float, low=0.0),
+    },
+}
+
+
+@dataclass(frozen=True)
+class QPSettings:
+    """Weights and gains of the QP (presets/qp/*.toml)."""
+
+    form: str
+    weight: float  # w_t
+    kp: float  # w_p [1/s^2]
+    kd: float  # w_d [1/s]
+    ee_weights: dict[str, float]  # role -> w_k
+    ee_kp: float  # [1/s^2]
+    ee_kd: float  # [1/s]
+    force_weight: float  # w_c [1/N^2]
+    force_scale: float
+    torque_scale: float
+    margin: float  # [m/s^2, rad/s^2] cone rows and joint bounds are tightened by this in the QP
+    limits: ForceLimits
+    solver: SolverSettings
+
+
+def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
+    """Load presets/qp/<name>.toml (or a TOML path) and check it against the schema."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = PRESETS_DIR / "qp" / f"{name_or_path}.toml"
+    d = load_preset(path, QP_SCHEMA)
+    tr, ee, fo = d["tracking"], d["end_effectors"], d["forces"]
+    return QPSettings(
+        form=d["form"],
+        weight=tr["weight"],
+        kp=tr["kp"],
+        kd=tr["kd"],
+        ee_weights={role: ee[role] for role in END_EFFECTOR_ROLES},
+        ee_kp=ee["kp"],
+        ee_kd=ee["kd"],
+        force_weight=fo["weight"],
+        force_scale=fo["scale"],
+        torque_scale=fo["torque_scale"],
+        margin=d["solver"].pop("margin"),
+        limits=ForceLimits(
+            **{k: fo[k] for k in ("max_body_weights", "ramp_on", "ramp_off", "gap_full", "gap_zero")}
+        ),
+        solver=SolverSettings(**d["solver"]),
+    )
+
+
+@dataclass(frozen=True)
+class JointAccelBounds:
+    """low <= qdd[v_index] <= high [rad/s^2], e.g. for knees and elbows (paper 5.2)."""
+
+    v_index: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+
+@dataclass
+class StepResult:
+    """One solved step. Forces and torques are in the world frame / joint space, [N] and [N m]."""
+
+    qdd: np.ndarray  # (nv,)
+    tau: np.ndarray  # (nv - 6,) actuated joint torques
+    forces: np.ndarray  # (Pf, 3) contact forces at the layout's force points
+    lam: np.ndarray  # (n_lambda,) friction-pyramid coefficients [N]
+    status: str  # OSQP status of the last attempt
+    iterations: int  # OSQP iterations over all attempts
+    solved: bool
+    polished: bool  # OSQP's polish succeeded
+    relaxed: tuple[str, ...]  # constraint groups dropped to get a solution ("velocity_cones", ...)
+    eom_residual: float  # |M qdd + h - S^T tau - J_c^T f| / max(|h|, |J_c^T f|, 1)
+    cone_violation: float  # max over active cone rows of l_c - row . qdd [m/s^2] (<= 0 when met)
+
+
+class TrackingQP:
+    """The QP of one character with one contact layout; `reset` once, then `step` every time step."""
+
+    def __init__(
+        self,
+        model: pin.Model,
+        layout: ContactLayout,
+        settings: QPSettings,
+        end_effectors: dict[str, int],
+        accel_bounds: JointAccelBounds | None = None,
+        ground: float = 0.0,
+    ) -> None:
+        unknown = set(end_effectors) - set(END_EFFECTOR_ROLES)
+        if unknown:
+            raise ValueError(f"unknown end-effector roles {sorted(unknown)}; known: {END_EFFECTOR_ROLES}")
+        self.model, self.settings = model, settings
+        self.data, self.data_ref = model.createData(), model.createData()
+        self._mass = pin.computeTotalMass(model)
+        self._eom_scale = 1.0 / self._mass
+        self.contacts = c = FootContacts(layout, settings.limits, self._mass * 9.81, ground)
+        roles = [r for r in END_EFFECTOR_ROLES if r in end_effectors]
+        self._ee_frames = [end_effectors[r] for r in roles]
+        self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
+        n_ee = 6 * len(roles)
+        # least-squares form of the costs: 1/2 |E qdd - r|^2 with E = [sqrt(w_k) J_k; sqrt(w_t) I]
+        self._cost_rows = np.zeros((n_ee + model.nv, model.nv))
+        self._cost_rows[n_ee:] = np.sqrt(settings.weight) * np.eye(model.nv)
+        self._cost_target = np.zeros(n_ee + model.nv)
+        self._ee_rows, self._ee_drift = np.zeros((n_ee, model.nv)), np.zeros(n_ee)
+        self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
+        self.kin = PointKinematics(model, c.joints, c.local)
+        self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
+        self._layout_problem()
+        self.solver = QPSolver(settings.solver)
+
+    def _layout_problem(self) -> None:
+        """Sizes, row and column blocks, fixed patterns, constant entries."""
+        nv, c, s, full = self.model.nv, self.contacts, self.settings, self.settings.form == "full"
+        nb = len(self.bounds.v_index)
+        self.n_eom = nv if full else 6
+        self.n = nv + c.n_lambda + (nv - 6 if full else 0)
+        self.m = self.n_eom + c.n_rows + c.n_lambda + nb
+        self.r_cone = self.n_eom + np.arange(c.n_rows)
+        self.r_force = self.n_eom + c.n_rows + np.arange(c.n_lambda)
+        self.r_bound = self.n_eom + c.n_rows + c.n_lambda + np.arange(nb)
+        self.c_lam = nv + np.arange(c.n_lambda)
+        self.c_tau = nv + c.n_lambda + np.arange(nv - 6 if full else 0)
+        kin = self.kin
+        # P: tracking is diagonal, each end effector couples its support; lambda is diagonal
+        p_mask = np.zeros((self.n, self.n), dtype=bool)
+        p_mask[np.arange(nv), np.arange(nv)] = True
+        for f in self._ee_frames:
+            cols = support_columns(self.model, self.model.frames[f].parentJoint)
+            p_mask[np.ix_(cols, cols)] = True
+        p_mask[self.c_lam, self.c_lam] = True
+        self.P_pattern = FixedPattern(p_mask, upper=True)
+        self.P = np.zeros((self.n, self.n))
+        self.P[self.c_lam, self.c_lam] = s.force_weight * s.force_scale**2
+        a_mask = np.zeros((self.m, self.n), dtype=bool)
+        if full:
+            for j in range(1, self.model.njoints):  # M_ij != 0 only when i, j are on one branch
+                cols = support_columns(self.model, j)
+                a_mask[np.ix_(cols, cols)] = True
+            a_mask[:nv, self.c_lam] = (kin.point_mask[c.gen_point] > 0).T
+            a_mask[6 + np.arange(nv - 6), self.c_tau] = True
+        else:
+            a_mask[:6, : nv + c.n_lambda] = True
+        a_mask[self.r_cone, :nv] = kin.point_mask[c.row_point] > 0
+        a_mask[self.r_force, self.c_lam] = True
+        a_mask[self.r_bound, self.bounds.v_index] = True
+        self.A_pattern = FixedPattern(a_mask)
+        self.A = np.zeros((self.m, self.n))
+        self.A[self.r_force, self.c_lam] = 1.0
+        self.A[self.r_bound, self.bounds.v_index] = 1.0
+        if full:
+            self.A[6 + np.arange(nv - 6), self.c_tau] = -s.torque_scale / self._mass
+        self.q, self.l, self.u = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m)
+        low, high = np.asarray(self.bounds.low, float), np.asarray(self.bounds.high, float)
+        mid = (low + high) / 2  # a bound narrower than twice the margin becomes its middle
+        self.l[self.r_bound], self.u[self.r_bound] = (
+            np.minimum(low + s.margin, mid),
+            np.maximum(high - s.margin, mid),
+        )
+        self.u[self.r_cone] = np.inf
+        self._upper = np.triu(np.ones((nv, nv), dtype=bool))
+        self._lower6 = np.tril_indices(6, -1)
+
+    # --- a step in stages (public so that the benchmark can time them) -------------------------
+
+    def reset(self, q: np.ndarray, v: np.ndarray, active: np.ndarray) -> None:
+        """Start (or re-sync) at state (q, v) with schedule flags `active` (n_points,) bool."""
+        self.compute_terms(q, v)
+        self.contacts.reset(self.kin, active)
+        self.assemble(q, v, q, v, np.zeros(self.model.nv), active, 0.0)
+        self.solver.setup(
+            self.P_pattern.matrix(self.P), self.q, self.A_pattern.matrix(self.A), self.l, self.u
+        )
+
+    def step(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_ref: np.ndarray,
+        v_ref: np.ndarray,
+        a_ref: np.ndarray,
+        active: np.ndarray,
+        dt: float,
+    ) -> StepResult:
+        """Accelerations, forces and torques at (q, v) tracking the reference; `dt` [s] ramps."""
+        self.compute_terms(q, v)
+        self.assemble(q, v, q_ref, v_ref, a_ref, active, dt)
+        res, relaxed, iterations = self.solve_qp()
+        return self.recover(q, v, res, relaxed, iterations)
+
+    def compute_terms(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Pinocchio: M (upper triangle), h = C v + g, world Jacobians and their derivatives."""
+        m, d = self.model, self.data
+        pin.crba(m, d, q)
+        pin.nonLinearEffects(m, d, q, v)
+        pin.computeJointJacobiansTimeVariation(m, d, q, v)
+        self.kin.update(d, v)
+
+    def assemble(self, q, v, q_ref, v_ref, a_ref, active, dt: float) -> None:
+        """Fill the dense buffers P, q, A, l, u (fixed patterns) for this step."""
+        nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
+        c.update(self.kin, np.asarray(active, dtype=bool), dt)
+        qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
+        E, r, k = self._cost_rows, self._cost_target, len(self._ee_drift)
+        E[:k], r[:k] = self._end_effector_terms(v, q_ref, v_ref, a_ref)
+        r[k:] = np.sqrt(s.weight) * qdd_d
+        self.P[:nv, :nv] = E.T @ E
+        self.q[:nv] = -(E.T @ r)
+        # EoM rows divided by the total mass: accelerations, alike in size to the other rows
+        inv_m, e = self._eom_scale, self.n_eom
+        if e == 6:
+            self.A[:6, :nv] = d.M[:6] * inv_m
+            self.A[self._lower6] = self.A[self._lower6[::-1]]  # crba fills the upper triangle only
+            self.A[:6, self.c_lam] = c.gen_rows[:, :6].T * (-s.force_scale * inv_m)
+        else:
+            self.A[:nv, :nv] = np.where(self._upper, d.M, d.M.T) * inv_m
+            self.A[:nv, self.c_lam] = c.gen_rows.T * (-s.force_scale * inv_m)
+        self.l[:e] = self.u[:e] = d.nle[:e] * -inv_m
+        self.A[self.r_cone, :nv] = c.cone_rows
+        self.l[self.r_cone] = c.cone_lower + s.margin
+        self.u[self.r_force] = c.force_upper / s.force_scale
+
+    def _end_effector_terms(self, v, q_ref, v_ref, a_ref) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted rows sqrt(w) J_k (6K, nv) and targets sqrt(w) (pdd_k,d - dJ_k v) (6K,).
+
+        Per end effector 6 rows, world-aligned at the frame: linear then angular. The error of the
+        orientation is log3(R_ref R^T), in the world frame [rad].
+        """
+        m, d, dr, s = self.model, self.data, self.data_ref, self.settings
+        if not self._ee_frames:
+            return self._ee_rows, self._ee_drift
+        pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
+        rows, drift, err = self._ee_rows, self._ee_drift, self._ee_err
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        for i, f in enumerate(self._ee_frames):
+            k = slice(6 * i, 6 * i + 6)
+            now, target = pin.updateFramePlacement(m, d, f), pin.updateFramePlacement(m, dr, f)
+            rows[k] = pin.getFrameJacobian(m, d, f, lwa)
+            drift[k] = pin.getFrameJacobianTimeVariation(m, d, f, lwa) @ v
+            err[6 * i : 6 * i + 3] = target.translation - now.translation
+            err[6 * i + 3 : 6 * i + 6] = pin.log3(target.rotation @ now.rotation.T)
+            self._ee_vel_ref[k] = pin.getFrameVelocity(m, dr, f, lwa).vector
+            self._ee_acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
+        a_des = self._ee_acc_ref + s.ee_kp * err + s.ee_kd * (self._ee_vel_ref - rows @ v)
+        sw = self._ee_sqrt_w
+        return rows * sw[:, None], sw * (a_des - drift)
+
+    def solve_qp(self) -> tuple[QPResult, tuple[str, ...], int]:
+        """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure."""
+        self.solver.update(
+            Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=self.l, u=self.u
+        )
+        res = self.solver.solve()
+        iterations, relaxed = res.iterations, ()
+        l, u = self.l.copy(), self.u.copy()
+        for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound)):
+            if res.solved or len(rows) == 0:
+                continue
+            l[rows], u[rows] = -INFINITY, INFINITY
+            self.solver.update(l=l, u=u)
+            res = self.solver.solve()
+            iterations += res.iterations
+            relaxed += (name,)
+        return res, relaxed, iterations
+
+    def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
+        """Forces from lambda, root accelerations that meet the root rows exactly, torques by RNEA."""
+        nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
+        x = res.x if np.isfinite(res.x).all() else np.zeros(self.n)  # OSQP returns nan when infeasible
+        qdd = x[:nv].copy()
+        lam = np.minimum(np.maximum(x[self.c_lam] * s.force_scale, 0.0), c.force_upper)
+        gen_force = lam @ c.gen_rows  # J_c^T f
+        m_root = self.A[:6, :nv] / self._eom_scale
+        qdd[:6] += lapack.dposv(m_root[:, :6], gen_force[:6] - d.nle[:6] - m_root @ qdd)[1]
+        tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
+        scale = max(np.linalg.norm(d.nle), np.linalg.norm(gen_force), 1.0)
+        violation = float(np.max(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off rows: -inf
+        return StepResult(
+            qdd=qdd,
+            tau=tau_full[6:],
+            forces=c.forces(lam),
+            lam=lam,
+            status=res.status,
+            iterations=iterations,
+            solved=res.solved,
+            polished=res.polished,
+            relaxed=relaxed,
+            eom_residual=float(np.linalg.norm(tau_full[:6]) / scale),
+            cone_violation=violation,
+        )

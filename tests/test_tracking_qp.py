@@ -1,0 +1,280 @@
+"""The per-step tracking QP (core/tracking_qp.py) on Pinocchio's sample humanoid, checked against
+quantities computed independently with Pinocchio frames: equations of motion, friction pyramids,
+velocity-cone rows, force bounds, joint acceleration bounds."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from foot_contact_physics.core.cones import friction_pyramid, velocity_cone_normals
+from foot_contact_physics.core.contact_cases import ContactPoint, build_layout, load_case
+from foot_contact_physics.core.integrate import semi_implicit_euler, substep_frame
+from foot_contact_physics.core.tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
+
+DT = 1.0 / 240.0
+ROOT_Z = 2.2  # the sample humanoid's soles touch z = 0 at this root height
+ANKLES = {"right": "rleg_wrist2_joint", "left": "lleg_wrist2_joint"}
+KNEES = ("rleg_elbow_joint", "lleg_elbow_joint")
+KNEE_BOUND = 40.0  # [rad/s^2]
+
+
+class Stand:
+    """Sample humanoid standing on 10 x 23 cm foot plates given in the world at the start pose."""
+
+    def __init__(self) -> None:
+        self.model = pin.buildSampleModelHumanoid()
+        self.q0 = pin.neutral(self.model)
+        self.q0[2] = ROOT_Z
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, self.q0)
+        self.points: list[ContactPoint] = []
+        for foot, name in ANKLES.items():
+            joint = self.model.getJointId(name)
+            o = data.oMi[joint]
+
+            def add(x, y, kind, label, o=o, joint=joint, foot=foot):
+                world = np.array([x, o.translation[1] + y, 0.0])
+                self.points.append(ContactPoint(joint, o.actInv(world), f"{foot}_{label}", foot, kind))
+
+            for i, (x, y) in enumerate([(-0.08, -0.05), (0.15, -0.05), (0.15, 0.05), (-0.08, 0.05)]):
+                add(x, y, "contact", f"c{i}")
+            add(0.15, 0.0, "toe", "toe")
+            add(-0.08, 0.0, "heel", "heel")
+            for i, x in enumerate(np.linspace(-0.08, 0.15, 6)):
+                for y in (-0.05, 0.05):
+                    add(x, y, "boundary", f"b{i}{'l' if y > 0 else 'r'}")
+        self.knee_v = np.array([self.model.idx_vs[self.model.getJointId(k)] for k in KNEES])
+        self.end_effectors = {
+            "right_foot": self.model.getFrameId(ANKLES["right"]),
+            "left_foot": self.model.getFrameId(ANKLES["left"]),
+            "head": self.model.getFrameId("head2_joint"),
+        }
+
+    def qp(self, case: str = "case1", bounds: JointAccelBounds | None = None, **settings) -> TrackingQP:
+        layout = build_layout(self.points, load_case(case))
+        s = dataclasses.replace(load_qp_settings(), **settings)
+        bounds = bounds or JointAccelBounds(self.knee_v, np.full(2, -KNEE_BOUND), np.full(2, KNEE_BOUND))
+        return TrackingQP(self.model, layout, s, self.end_effectors, bounds)
+
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The start pose with chest and right arm swaying sideways at 1 Hz and the pelvis bobbing
+        5 mm; each offset is amp (1 - cos wt), so the reference starts at rest in the start pose.
+        (The sample humanoid is 3 m tall on 23 cm feet: a forward arm swing tips it over, and
+        keeping balance is the planner's job, not the QP's.)"""
+        m, q = self.model, self.q0.copy()
+        v, a = np.zeros(m.nv), np.zeros(m.nv)
+        w = 2 * np.pi
+        sway = (("chest1_joint", 0, 0.05), ("rarm_shoulder1_joint", 0, 0.2))
+        for name, axis, amp in (*sway, ("root_joint", 2, 0.005)):
+            j = m.getJointId(name)
+            q[m.idx_qs[j] + axis] += amp * (1 - np.cos(w * t))
+            v[m.idx_vs[j] + axis] += amp * w * np.sin(w * t)
+            a[m.idx_vs[j] + axis] += amp * w * w * np.cos(w * t)
+        return q, v, a
+
+
+@pytest.fixture(scope="module")
+def stand() -> Stand:
+    return Stand()
+
+
+class Checker:
+    """Independent Pinocchio computations: frames at every layout point of a model copy."""
+
+    def __init__(self, stand: Stand, qp: TrackingQP) -> None:
+        self.model = pin.Model(stand.model)
+        c = qp.contacts
+        self.frames = [
+            self.model.addFrame(
+                pin.Frame(f"pt{i}", int(j), 0, pin.SE3(np.eye(3), loc), pin.FrameType.OP_FRAME)
+            )
+            for i, (j, loc) in enumerate(zip(c.joints, c.local, strict=True))
+        ]
+        self.data = self.model.createData()
+        self.qp = qp
+
+    def jacobians(self, q, v):
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, q, v, np.zeros(m.nv))
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        J = np.array([pin.getFrameJacobian(m, d, f, lwa)[:3] for f in self.frames])
+        acc0 = np.array([pin.getFrameClassicalAcceleration(m, d, f, lwa).linear for f in self.frames])
+        pos = np.array([d.oMf[f].translation for f in self.frames])
+        return J, acc0, pos, J @ v
+
+    def eom_residual(self, q, v, out) -> float:
+        m, d = self.model, self.data
+        M = pin.crba(m, d, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(m, d, q, v)
+        J = self.jacobians(q, v)[0][: len(out.forces)]
+        jtf = np.einsum("pcv,pc->v", J, out.forces)
+        res = M @ out.qdd + h - np.concatenate([np.zeros(6), out.tau]) - jtf
+        return np.linalg.norm(res) / max(np.linalg.norm(h), np.linalg.norm(jtf), 1.0)
+
+
+def _run(stand: Stand, qp: TrackingQP, steps: int, schedule=None, check=None):
+    q, v = stand.q0.copy(), np.zeros(stand.model.nv)
+    active = np.ones(len(stand.points), dtype=bool)
+    qp.reset(q, v, active)
+    outs = []
+    for k in range(steps):
+        if schedule is not None:
+            active = schedule(k)
+        q_r, v_r, a_r = stand.reference(k * DT)
+        out = qp.step(q, v, q_r, v_r, a_r, active, DT)
+        if check is not None:
+            check(k, q, v, out, active)
+        outs.append(out)
+        q, v = semi_implicit_euler(stand.model, q, v, out.qdd, DT)
+    return outs, q, v
+
+
+def test_every_step_meets_the_physics_and_the_contact_model(stand):
+    qp = stand.qp()
+    chk = Checker(stand, qp)
+    mu = qp.contacts.layout.case.mu
+
+    def check(k, q, v, out, active):
+        assert out.solved and not out.relaxed, (k, out.status)
+        assert chk.eom_residual(q, v, out) < 1e-6
+        assert out.eom_residual < 1e-6
+        assert (out.lam >= -1e-8).all()
+        f = out.forces
+        assert (f[:, 2] >= -1e-8).all()
+        assert (np.linalg.norm(f[:, :2], axis=1) <= mu * f[:, 2] + 1e-8).all()
+        c = qp.contacts
+        assert (c.cone_rows @ out.qdd >= c.cone_lower - 1e-6).all()
+        knee = out.qdd[stand.knee_v]
+        assert (np.abs(knee) <= KNEE_BOUND + 1e-9).all()
+        assert (out.lam <= c.force_upper + 1e-9).all()
+
+    outs, q, v = _run(stand, qp, 240, check=check)
+    # it stands: the soles neither slide nor sink, the ground carries the weight on average
+    moved = chk.jacobians(q, v)[2] - chk.jacobians(stand.q0, np.zeros(stand.model.nv))[2]
+    assert np.abs(moved[:, :2]).max() < 1e-3 and moved[:, 2].min() > -1e-3
+    weight = pin.computeTotalMass(stand.model) * 9.81
+    assert abs(np.mean([o.forces[:, 2].sum() for o in outs]) - weight) < 0.05 * weight
+    assert np.linalg.norm(q[:2] - stand.q0[:2]) < 0.05
+
+
+def test_cone_rows_and_bounds_are_the_papers(stand):
+    """Rows V^T J qdd >= l_c - V^T dJ v - dV^T J v, l_c = -kp V^T (p - anchor) - kd V^T v (eq. 4)."""
+    qp = stand.qp()
+    chk = Checker(stand, qp)
+    lay, case = qp.contacts.layout, qp.contacts.layout.case
+    n_force = len(lay.force_points)
+
+    def check(k, q, v, out, active):
+        if k % 20:
+            return
+        J, acc0, pos, vel = chk.jacobians(q, v)
+        c = qp.contacts
+        toe, heel = c.toe_point, c.heel_point
+        f, df = pos[toe, :2] - pos[heel, :2], vel[toe, :2] - vel[heel, :2]
+        yaw = np.arctan2(f[:, 1], f[:, 0])
+        yaw_rate = (f[:, 0] * df[:, 1] - f[:, 1] * df[:, 0]) / (f * f).sum(1)
+        r = 0
+        for s, site in enumerate(lay.sites):
+            V = velocity_cone_normals(site.opening_deg, site.sides, yaw[site.foot])
+            h = 1e-6
+            dV = (velocity_cone_normals(site.opening_deg, site.sides, yaw[site.foot] + h) - V) / h
+            dV *= yaw_rate[site.foot]
+            i = n_force + s
+            rows = V @ J[i]
+            lower = (
+                -case.stiffness * V @ (pos[i] - qp.contacts.anchor[r])
+                - case.damping * V @ vel[i]
+                - V @ acc0[i]
+                - dV @ vel[i]
+            )
+            np.testing.assert_allclose(c.cone_rows[r : r + len(V)], rows, atol=1e-9)
+            np.testing.assert_allclose(c.cone_lower[r : r + len(V)], lower, atol=1e-4)
+            r += len(V)
+        assert r == c.n_rows
+        # friction generators: the pyramid L(mu) turned with the foot, at their points
+        k = case.friction_sides
+        for i, foot in enumerate(lay.force_foot):
+            L = friction_pyramid(case.mu, k, yaw[foot])
+            np.testing.assert_allclose(c.gen_dirs[i * k : (i + 1) * k], L.T, atol=1e-12)
+        np.testing.assert_allclose(c.gen_rows, np.einsum("gc,gcv->gv", c.gen_dirs, J[c.gen_point]), atol=1e-9)
+
+    _run(stand, qp, 81, check=check)
+
+
+def test_contact_switched_off_ramps_its_forces_to_zero(stand):
+    qp = stand.qp()
+    chk = Checker(stand, qp)
+    right = np.array([p.foot == "right" for p in stand.points])
+    off_at = 40
+    ramp = qp.settings.limits.ramp_off
+    right_force = right[qp.contacts.layout.force_points]
+
+    def schedule(k):
+        return ~right if k >= off_at else np.ones(len(stand.points), dtype=bool)
+
+    def check(k, q, v, out, active):
+        assert out.solved
+        assert chk.eom_residual(q, v, out) < 1e-6
+        lam = out.lam.reshape(len(right_force), -1)[right_force]
+        if k >= off_at:
+            remaining = max(0.0, 1.0 - (k - off_at + 1) * DT / ramp)
+            assert (lam <= remaining * qp.contacts.max_force + 1e-9).all()
+        if (k - off_at + 1) * DT >= ramp:
+            assert np.abs(out.forces[right_force]).max() < 1e-9
+
+    outs, _, _ = _run(stand, qp, off_at + int(ramp / DT) + 10, schedule=schedule, check=check)
+    assert outs[off_at - 1].forces[right_force, 2].sum() > 10.0  # it carried weight before
+
+
+def test_an_infeasible_step_is_retried_without_the_cones(stand):
+    legs = np.arange(6, 18)
+    qp = stand.qp(bounds=JointAccelBounds(legs, np.full(len(legs), -1e-3), np.full(len(legs), 1e-3)))
+    contact = np.array([p.kind == "contact" for p in stand.points])
+    q, v = stand.q0.copy(), np.zeros(stand.model.nv)
+    # no contact forces allowed, legs locked: the body falls, yet the cones forbid the soles to sink
+    qp.reset(q, v, ~contact)
+    out = qp.step(q, v, *stand.reference(0.0), ~contact, DT)
+    assert out.relaxed == ("velocity_cones",)
+    assert out.solved
+    np.testing.assert_allclose(out.qdd[2], -9.81, atol=0.1)  # falls freely
+    assert np.abs(out.forces).max() == 0.0
+
+
+def test_full_form_solves_the_same_problem(stand):
+    cond, full = stand.qp(), stand.qp(form="full")
+    chk = Checker(stand, full)
+    (o1, _, _), (o2, _, _) = _run(stand, cond, 30), _run(stand, full, 30)
+    q, v = stand.q0.copy(), np.zeros(stand.model.nv)
+    assert chk.eom_residual(q, v, o2[0]) < 1e-6
+    for a, b in zip(o1, o2, strict=True):
+        assert b.solved
+        assert np.linalg.norm(a.qdd - b.qdd) < 0.05 * (1.0 + np.linalg.norm(a.qdd))
+
+
+@pytest.mark.parametrize("case", ["case2", "case3", "case4"])
+def test_other_cases_stand_too(stand, case):
+    qp = stand.qp(case)
+    outs, _, _ = _run(stand, qp, 60)
+    assert all(o.solved and not o.relaxed for o in outs)
+    assert max(o.cone_violation for o in outs) <= 1e-6
+    assert max(o.eom_residual for o in outs) < 1e-6
+
+
+def test_semi_implicit_euler_on_the_manifold(stand):
+    m = stand.model
+    rng = np.random.default_rng(0)
+    q = pin.randomConfiguration(m, -np.ones(m.nq), np.ones(m.nq))
+    v, a = rng.normal(size=m.nv), rng.normal(size=m.nv)
+    q1, v1 = semi_implicit_euler(m, q, v, a, 0.01)
+    np.testing.assert_allclose(v1, v + 0.01 * a)
+    np.testing.assert_allclose(pin.difference(m, q, q1), 0.01 * v1, atol=1e-12)
+    assert abs(np.linalg.norm(q1[3:7]) - 1.0) < 1e-12
+    _, vf = substep_frame(m, q, v, lambda q_, v_, i: a, 0.04, 4)
+    np.testing.assert_allclose(vf, v + 0.04 * a)
