@@ -8,7 +8,7 @@ source scripts/uv.sh
 # Main environment: Blender 5.0 (bpy 5.0.1), Pinocchio, OSQP, scipy, pytest, ruff.
 uv sync --locked
 # Blender 4.2 LTS, for the legacy (pre-slot) action API.
-UV_PROJECT_ENVIRONMENT=.venv-blender42 uv sync --locked --no-default-groups --group dev --group blender42
+UV_PROJECT_ENVIRONMENT=.venv-blender42 uv sync --locked --no-default-groups --group dev --group report --group blender42
 # Blender alone (no Pinocchio, OSQP, scipy): where the built extension is installed and must bring them.
 bash scripts/sync_bare_env.sh
 
@@ -31,4 +31,4 @@ run_pytest() {
 
 run_pytest uv run pytest
 run_pytest env UV_PROJECT_ENVIRONMENT=.venv-blender42 \
-    uv run --no-default-groups --group dev --group blender42 pytest -m blender_api
+    uv run --no-default-groups --group dev --group report --group blender42 pytest -m blender_api
