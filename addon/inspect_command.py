@@ -17,7 +17,7 @@ def inspect_file(path: Path, fps: float | None = None, mass: float | None = None
     obj = load_armature(path)
     motion = read_motion(obj, fps=fps)
     motion.name = Path(path).stem
-    return inspect_motion(motion, fps=fps, total_mass=mass, segment_inertias=_mesh_inertias(obj))
+    return inspect_motion(motion, fps=fps, total_mass=mass, segment_inertias=mesh_inertias(obj))
 
 
 def run_inspect(
@@ -38,7 +38,7 @@ def run_inspect(
     return failures
 
 
-def _mesh_inertias(obj) -> dict | None:
+def mesh_inertias(obj) -> dict | None:
     """Per-bone (volume, com, inertia) from the meshes the armature deforms, or None."""
     if not deformed_meshes(obj):
         return None

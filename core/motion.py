@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 @dataclass
@@ -131,3 +132,9 @@ def quaternion_matrices(q: np.ndarray) -> np.ndarray:
         ],
         -2,
     )
+
+
+def quaternions_from_matrices(m: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) as (w, x, y, z) of rotation matrices (..., 3, 3)."""
+    xyzw = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat()
+    return np.roll(xyzw, 1, axis=-1).reshape(*m.shape[:-2], 4)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .motion import Motion, Skeleton
+from .motion import Motion, Skeleton, quaternions_from_matrices
 
 # (name, parent, head, tail) in metres, rest pose, armature space; the character faces -y, left is +x.
 _BONES = (
@@ -237,8 +237,7 @@ def _motion_from_pose(sk: Skeleton, pose: np.ndarray, fps: float) -> Motion:
     locations = np.zeros((n, b, 3))
     root = int(np.flatnonzero(sk.parents < 0)[0])
     locations[:, root] = (pose[:, root, :3, 3] - sk.rest_heads[root]) @ sk.rest[root, :3, :3]
-    quats = _quat_wxyz(Rotation.from_matrix(rotations.reshape(-1, 3, 3))).reshape(n, b, 4)
-    return Motion(sk, locations, quats, np.ones((n, b, 3)), fps, 1)
+    return Motion(sk, locations, quaternions_from_matrices(rotations), np.ones((n, b, 3)), fps, 1)
 
 
 def _rz(angle: np.ndarray) -> np.ndarray:
@@ -252,7 +251,3 @@ def _rx(angle: np.ndarray) -> np.ndarray:
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
-
-
-def _quat_wxyz(r: Rotation) -> np.ndarray:
-    return np.roll(r.as_quat(), 1, axis=-1)

@@ -1,0 +1,247 @@
+"""One call from a mocap Motion to its physically simulated version: the whole core pipeline.
+
+    Motion --rig--> RigMap --model--> Character --reference--> q_ref, v_ref, a_ref
+      --schedule--> contacts (detected, then the user's per-foot overrides) --simulate--> q_sim
+      --pose_from_model--> cleaned Motion (same skeleton; frames outside the range untouched,
+        blended in and out at its edges) + report
+
+`Cleaner` runs it in chunks of frames so a UI stays responsive and can cancel between chunks;
+`clean_motion` runs it to the end, reporting progress through a plain callable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .character import Character, build_character
+from .contact_cases import build_layout, load_case
+from .contact_schedule import ContactSchedule, detect_contacts
+from .motion import Motion
+from .pose_from_model import motion_from_configurations
+from .reference import Reference, build_reference
+from .rig import detect_rig
+from .simulate import (
+    Simulation,
+    SimulationResult,
+    contact_points,
+    load_simulation_settings,
+    point_trajectories,
+)
+
+FOOT_SIDES = ("left", "right")
+
+
+class Cancelled(Exception):
+    """The user cancelled; nothing was changed."""
+
+
+@dataclass
+class CleanSettings:
+    """What the user chose. Frame numbers are the motion's (`frame_start` based), inclusive."""
+
+    case: str = "case1"  # presets/cases/<case>.toml
+    total_mass: float | None = None  # kg; None: the character preset's
+    mu: float | None = None  # friction coefficient; None: the case's
+    fps: float | None = None  # frame-rate override
+    frames: tuple[int, int] | None = None  # range to simulate; None: all
+    simulation: str = "default"  # presets/simulation/<name>.toml
+    rig_map: dict[str, str] | None = None
+    # (F, 2) per frame of the motion and foot (left, right): +1 force contact, -1 force none, 0 auto
+    contact_overrides: np.ndarray | None = None
+    blend_frames: int = 0  # frames over which the result blends from and back to the source
+
+
+@dataclass
+class CleanResult:
+    motion: Motion  # the whole clip, simulated frames replaced
+    character: Character
+    reference: Reference
+    schedule: ContactSchedule  # over the simulated range, after overrides
+    simulation: SimulationResult
+    first_frame: int  # index into `motion` of the first simulated frame
+    seconds: dict[str, float]  # wall time per stage
+
+    def report(self) -> dict:
+        """Counts a user needs: frames, recoveries, solver health (JSON-ready)."""
+        sim = self.simulation
+        offset = self.motion.frame_start + self.first_frame
+        return {
+            "frames": int(self.reference.n_frames),
+            "fps": float(self.reference.fps),
+            "dof": int(self.character.dof),
+            "total_mass_kg": float(self.character.total_mass),
+            "resynced_frames": [int(f + offset) for f in sim.resynced],
+            "fall_frames": [int(f + offset) for f in sim.falls],
+            "failed_frames": [int(f + offset) for f in sim.failed],
+            "relaxed_frames": {str(f + offset): groups for f, groups in sim.relaxed.items()},
+            "max_eom_residual": float(sim.eom_residual.max()),
+            "max_cone_violation": float(sim.cone_violation.max()),
+            "mean_iterations_per_frame": float(sim.iterations.mean()),
+            "seconds": self.seconds,
+        }
+
+
+class Cleaner:
+    """The pipeline for one motion, resumable: `advance(n)` simulates n more frames."""
+
+    def __init__(self, motion: Motion, settings: CleanSettings | None = None, segment_inertias=None) -> None:
+        self.settings = s = settings or CleanSettings()
+        self.source = motion
+        self.seconds: dict[str, float] = {}
+        started = time.perf_counter()
+        first, last = _frame_span(motion, s.frames)
+        self.first_frame = first
+        clip = _slice(motion, first, last)
+        rig = detect_rig(motion.skeleton, rig_map=s.rig_map, pose=motion.pose_matrices()[0])
+        self.character = build_character(
+            clip, rig, total_mass=s.total_mass, segment_inertias=segment_inertias
+        )
+        self.reference = build_reference(self.character, clip, fps=s.fps)
+        self.clip = clip
+        self.seconds["model"] = time.perf_counter() - started
+
+        started = time.perf_counter()
+        case = load_case(s.case)
+        if s.mu is not None:
+            case = dataclasses.replace(case, mu=float(s.mu))
+        layout = build_layout(contact_points(self.character), case)
+        positions = point_trajectories(self.character.model, self.reference.q, layout.points)
+        names, feet = [p.name for p in layout.points], [p.foot for p in layout.points]
+        self.schedule = detect_contacts(
+            positions, self.reference.fps, names, feet, self.character.ground_height
+        )
+        if s.contact_overrides is not None:
+            _apply_overrides(self.schedule, np.asarray(s.contact_overrides)[first : last + 1])
+        self.simulation = Simulation(
+            self.character,
+            self.reference,
+            layout,
+            self.schedule.active,
+            load_simulation_settings(s.simulation),
+        )
+        self.seconds["schedule"] = time.perf_counter() - started
+        self.seconds["simulate"] = 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.simulation.done
+
+    @property
+    def progress(self) -> float:
+        """0..1, the simulated share of the frames."""
+        return self.simulation.progress
+
+    def advance(self, frames: int = 10) -> None:
+        started = time.perf_counter()
+        self.simulation.advance(frames)
+        self.seconds["simulate"] += time.perf_counter() - started
+
+    def result(self) -> CleanResult:
+        """The cleaned motion; the simulation must be done."""
+        if not self.done:
+            raise RuntimeError("the simulation has not reached the last frame")
+        started = time.perf_counter()
+        simulated = motion_from_configurations(self.character, self.clip, self.simulation.result.q)
+        motion = _splice(self.source, simulated, self.first_frame, self.settings.blend_frames)
+        self.seconds["pose"] = time.perf_counter() - started
+        return CleanResult(
+            motion,
+            self.character,
+            self.reference,
+            self.schedule,
+            self.simulation.result,
+            self.first_frame,
+            dict(self.seconds),
+        )
+
+
+def clean_motion(
+    motion: Motion,
+    settings: CleanSettings | None = None,
+    progress: Callable[[float, str], bool | None] | None = None,
+    segment_inertias=None,
+    chunk: int = 10,
+) -> CleanResult:
+    """Run the pipeline to the end. `progress(fraction, message)` returning False cancels (Cancelled)."""
+    cleaner = Cleaner(motion, settings, segment_inertias)
+    while not cleaner.done:
+        cleaner.advance(chunk)
+        if progress is not None and progress(cleaner.progress, "simulating") is False:
+            raise Cancelled("cancelled by the user")
+    return cleaner.result()
+
+
+def _frame_span(motion: Motion, frames: tuple[int, int] | None) -> tuple[int, int]:
+    """Indices (first, last) into the motion's frames of the frame numbers `frames`."""
+    if frames is None:
+        first, last = 0, motion.n_frames - 1
+    else:
+        first, last = frames[0] - motion.frame_start, frames[1] - motion.frame_start
+    if not 0 <= first < last < motion.n_frames:
+        raise ValueError(
+            f"frame range {frames} is outside the clip ({motion.frame_start}-{motion.frame_end}) or shorter "
+            "than two frames"
+        )
+    return first, last
+
+
+def _slice(motion: Motion, first: int, last: int) -> Motion:
+    k = slice(first, last + 1)
+    return Motion(
+        motion.skeleton,
+        motion.locations[k],
+        motion.rotations[k],
+        motion.scales[k],
+        motion.fps,
+        motion.frame_start + first,
+        motion.world,
+        motion.name,
+    )
+
+
+def _apply_overrides(schedule: ContactSchedule, overrides: np.ndarray) -> None:
+    """Force each foot's points down (+1) or up (-1) on the frames the user chose."""
+    for column, side in enumerate(FOOT_SIDES):
+        points = [i for i, foot in enumerate(schedule.point_feet) if foot == side]
+        schedule.active[np.ix_(overrides[:, column] > 0, points)] = True
+        schedule.active[np.ix_(overrides[:, column] < 0, points)] = False
+
+
+def _splice(source: Motion, simulated: Motion, first: int, blend: int) -> Motion:
+    """`source` with frames first.. replaced by `simulated`, cross-faded over `blend` frames at each
+    edge that lies inside the clip (quaternion slerp and linear location)."""
+    out = Motion(
+        source.skeleton,
+        source.locations.copy(),
+        source.rotations.copy(),
+        source.scales.copy(),
+        source.fps,
+        source.frame_start,
+        source.world,
+        source.name,
+    )
+    n = simulated.n_frames
+    weight = np.ones(n)
+    if blend > 0:
+        ramp = np.clip((np.arange(n) + 1) / (blend + 1), 0, 1)
+        if first > 0:
+            weight = np.minimum(weight, ramp)
+        if first + n < source.n_frames:
+            weight = np.minimum(weight, ramp[::-1])
+    k = slice(first, first + n)
+    w = weight[:, None, None]
+    out.locations[k] = (1 - w) * source.locations[k] + w * simulated.locations
+    out.rotations[k] = _slerp(source.rotations[k], simulated.rotations, w)
+    return out
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Normalised linear blend (nlerp) of quaternions on the nearer hemisphere, weights w in [0, 1]."""
+    b = np.where((a * b).sum(-1, keepdims=True) < 0, -b, b)
+    q = (1 - w) * a + w * b
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)

@@ -1,0 +1,229 @@
+"""The simulation loop: the character tracks its reference through the per-step QP.
+
+Per mocap frame f -> f + 1: `substeps` QP steps of dt = 1 / (fps * substeps) [s]; the reference of
+each substep is interpolated on the configuration manifold between frames f and f + 1, and the
+contacts are the schedule's at frame f. Failures are never silent: a step the QP cannot solve even
+relaxed, or a fall (centre of mass too low or root too far from the reference for some frames),
+re-syncs the state to the reference, and every such frame is recorded in the result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .character import Character
+from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
+from .integrate import semi_implicit_euler
+from .presets import PRESETS_DIR, Field, load_preset
+from .reference import Reference
+from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
+
+SIMULATION_SCHEMA = {
+    "substeps": Field(int, low=1, high=100),
+    "qp": Field(str),
+    "fall": {
+        "height": Field(float, low=0.0),
+        "distance": Field(float, low=0.0),
+        "frames": Field(int, low=1),
+    },
+    "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
+}
+
+
+def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
+    """presets/simulation/<name>.toml (or a TOML path), checked."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = PRESETS_DIR / "simulation" / f"{name_or_path}.toml"
+    return load_preset(path, SIMULATION_SCHEMA)
+
+
+def contact_points(character: Character) -> list[ContactPoint]:
+    """The QP's foot points from the character's plates.
+
+    Friction forces act at the plate's four corners; the whole outline carries the boundary (180-degree)
+    cones; the toe and heel points are the plate's front and back row centroids (the pivots).
+    """
+    model, points = character.model, []
+    for side, plate in character.feet.items():
+        rows, cols = plate.shape
+        corners = {0, cols - 1, (rows - 1) * cols, rows * cols - 1}
+        for i, frame in enumerate(plate.frames):
+            if i in corners:
+                points.append(
+                    ContactPoint.on_frame(
+                        model, int(frame), np.zeros(3), f"{side}_corner{i}", side, "contact"
+                    )
+                )
+            if plate.boundary[i]:
+                points.append(
+                    ContactPoint.on_frame(model, int(frame), np.zeros(3), f"{side}_edge{i}", side, "boundary")
+                )
+        points.append(ContactPoint(plate.toe.joint, plate.toe.local, f"{side}_toe", side, "toe"))
+        points.append(ContactPoint(plate.heel.joint, plate.heel.local, f"{side}_heel", side, "heel"))
+    return points
+
+
+def point_trajectories(model: pin.Model, q: np.ndarray, points: tuple[ContactPoint, ...]) -> np.ndarray:
+    """(F, P, 3) world positions [m] of body points along configurations q (F, nq)."""
+    data = model.createData()
+    out = np.empty((q.shape[0], len(points), 3))
+    for f in range(q.shape[0]):
+        pin.forwardKinematics(model, data, q[f])
+        for p, point in enumerate(points):
+            out[f, p] = data.oMi[point.joint].act(point.local)
+    return out
+
+
+@dataclass
+class SimulationResult:
+    """What the simulation did, per mocap frame (F frames): state, forces and every recovery."""
+
+    q: np.ndarray  # (F, nq) simulated configurations
+    v: np.ndarray  # (F, nv)
+    forces: np.ndarray  # (F, Pf, 3) contact forces [N, world] at the layout's force points
+    force_positions: np.ndarray  # (F, Pf, 3) where they act [m, world]
+    iterations: np.ndarray  # (F,) OSQP iterations over the frame's substeps
+    eom_residual: np.ndarray  # (F,) largest relative equation-of-motion residual of the frame
+    cone_violation: np.ndarray  # (F,) largest velocity-cone shortfall [m/s^2] (<= 0 when met)
+    resynced: list[int] = field(default_factory=list)  # frames whose state was reset to the reference
+    falls: list[int] = field(default_factory=list)  # frames where a fall was detected
+    failed: list[int] = field(default_factory=list)  # frames with a step the QP could not solve
+    relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
+
+
+class Simulation:
+    """Simulate `reference` with contacts `active` (F, P) over the layout's points, frame by frame.
+
+    Call `advance(n)` until `done`; it is resumable so that a UI can run it in chunks and cancel.
+    """
+
+    def __init__(
+        self,
+        character: Character,
+        reference: Reference,
+        layout: ContactLayout,
+        active: np.ndarray,
+        settings: dict | None = None,
+    ) -> None:
+        self.settings = settings or load_simulation_settings()
+        self.character, self.reference, self.layout = character, reference, layout
+        self.active = np.asarray(active, dtype=bool)
+        model = character.model
+        self.model, self.data = model, model.createData()
+        ends = {role: character.segment(role).frame_id for role in ("left_foot", "right_foot", "head")}
+        self.qp = TrackingQP(
+            model,
+            layout,
+            load_qp_settings(self.settings["qp"]),
+            ends,
+            accel_bounds=_accel_bounds(character, self.settings["accel_bounds"]),
+            ground=character.ground_height,
+        )
+        n, nf = reference.n_frames, len(layout.force_points)
+        self.result = SimulationResult(
+            q=np.empty((n, model.nq)),
+            v=np.empty((n, model.nv)),
+            forces=np.zeros((n, nf, 3)),
+            force_positions=np.zeros((n, nf, 3)),
+            iterations=np.zeros(n, dtype=int),
+            eom_residual=np.zeros(n),
+            cone_violation=np.zeros(n),
+        )
+        self.frame = 0
+        self.q, self.v = reference.q[0].copy(), reference.v[0].copy()
+        self.qp.reset(self.q, self.v, self.active[0])
+        self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
+        self._fallen_for = 0
+
+    @property
+    def done(self) -> bool:
+        return self.frame >= self.reference.n_frames
+
+    @property
+    def progress(self) -> float:
+        return self.frame / self.reference.n_frames
+
+    def advance(self, frames: int = 1) -> None:
+        """Simulate up to `frames` more mocap frames."""
+        for _ in range(frames):
+            if self.done:
+                return
+            self._frame()
+
+    def _frame(self) -> None:
+        f, ref, r = self.frame, self.reference, self.result
+        substeps = self.settings["substeps"]
+        dt = 1.0 / (ref.fps * substeps)
+        last = min(f + 1, ref.n_frames - 1)
+        r.q[f], r.v[f] = self.q, self.v
+        for i in range(substeps):
+            s = i / substeps
+            q_ref = pin.interpolate(self.model, ref.q[f], ref.q[last], s)
+            v_ref = (1 - s) * ref.v[f] + s * ref.v[last]
+            a_ref = (1 - s) * ref.a[f] + s * ref.a[last]
+            step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, self.active[f], dt)
+            r.iterations[f] += step.iterations
+            r.eom_residual[f] = max(r.eom_residual[f], step.eom_residual)
+            r.cone_violation[f] = max(r.cone_violation[f], step.cone_violation)
+            if step.relaxed:
+                groups = r.relaxed.setdefault(f, [])
+                groups += [g for g in step.relaxed if g not in groups]
+            if i == 0:
+                r.forces[f] = step.forces
+                r.force_positions[f] = self.qp.kin.position[self.layout.force_points]
+            if not step.solved:
+                r.failed.append(f)
+                self._resync(last)
+                break
+            self.q, self.v = semi_implicit_euler(self.model, self.q, self.v, step.qdd, dt)
+        else:
+            if self._fallen(last):
+                r.falls.append(f)
+                self._resync(last)
+        self.frame += 1
+
+    def _fallen(self, f: int) -> bool:
+        fall = self.settings["fall"]
+        com = pin.centerOfMass(self.model, self.data, self.q)
+        low = self._com_ref[f, 2] - com[2] > fall["height"]
+        far = np.linalg.norm(self.q[:3] - self.reference.q[f, :3]) > fall["distance"]
+        self._fallen_for = self._fallen_for + 1 if (low or far) else 0
+        return self._fallen_for >= fall["frames"]
+
+    def _resync(self, f: int) -> None:
+        self.result.resynced.append(self.frame)
+        self.q, self.v = self.reference.q[f].copy(), self.reference.v[f].copy()
+        self.qp.reset(self.q, self.v, self.active[f])
+        self._fallen_for = 0
+
+
+def simulate(
+    character: Character,
+    reference: Reference,
+    case: ContactCase,
+    active: np.ndarray,
+    settings: dict | None = None,
+) -> SimulationResult:
+    """Run a whole clip (see `Simulation`); `active` (F, P) over `contact_points(character)`."""
+    sim = Simulation(character, reference, build_layout(contact_points(character), case), active, settings)
+    sim.advance(reference.n_frames)
+    return sim.result
+
+
+def _accel_bounds(character: Character, limits: dict) -> JointAccelBounds:
+    model, index, bound = character.model, [], []
+    for role, limit in (("knee", limits["knee"]), ("elbow", limits["elbow"])):
+        for side in ("left", "right"):
+            name = f"{side}_{role}"
+            if not model.existJointName(name):
+                continue
+            joint = model.joints[model.getJointId(name)]
+            index += range(joint.idx_v, joint.idx_v + joint.nv)
+            bound += [limit] * joint.nv
+    bound = np.asarray(bound, dtype=float)
+    return JointAccelBounds(np.asarray(index, dtype=int), -bound, bound)
