@@ -26,7 +26,8 @@ def build_armature(skeleton: Skeleton, name: str, rotation_mode: str = "QUATERNI
     if rotation_mode not in ROTATION_MODES:
         raise ValueError(f"unknown rotation mode {rotation_mode!r}: use one of {', '.join(ROTATION_MODES)}")
     rotations = skeleton.rest[:, :3, :3]
-    orthonormal = np.abs(np.swapaxes(rotations, 1, 2) @ rotations - np.eye(3)).max(initial=0.0) < 1e-5
+    # Blender stores bone matrices in float32: allow that much non-orthogonality, no more.
+    orthonormal = np.abs(np.swapaxes(rotations, 1, 2) @ rotations - np.eye(3)).max(initial=0.0) < 1e-4
     if not orthonormal or np.any(np.linalg.det(rotations) < 0):
         raise ValueError("skeleton rest matrices must be rotations plus translations (no scale or mirror)")
     if len(set(skeleton.names)) != len(skeleton.names):

@@ -1,9 +1,10 @@
 """Simulated configurations back to the armature's bones: the Motion that gets baked.
 
-Bones that drive a model joint take their rotation from the simulated body (Pinocchio frame
-`bone:<name>`); the pelvis takes its location too. Bones folded into a segment and bones outside
-the model (ancestors of the pelvis) keep their source keys, so fingers, twist and face bones pass
-through unchanged and ride on the simulated bodies.
+Bones that drive a model joint, and folded bones that carry one (a spine bone between two spine
+joints), take their pose from the simulated bodies (Pinocchio frame `bone:<name>`), so every body is
+baked where it was simulated and the baked motion keeps the simulation's balance. The other folded
+bones (fingers, twist, share, face) and bones outside the model (ancestors of the pelvis) keep their
+source keys: they pass through unchanged and ride on the simulated bodies.
 """
 
 from __future__ import annotations
@@ -21,11 +22,7 @@ def motion_from_configurations(character: Character, source: Motion, q: np.ndarr
     if q.shape[0] != source.n_frames:
         raise ValueError(f"{q.shape[0]} configurations for a motion of {source.n_frames} frames")
     model, data = character.model, character.model.createData()
-    driven = {
-        b: link.frame
-        for b, name in enumerate(sk.names)
-        if (link := character.bone_map.get(name)) is not None and link.kind == "joint"
-    }
+    driven = {b: character.bone_map[sk.names[b]].frame for b in _driven_bones(character, sk)}
     model_to_armature = np.linalg.inv(character.armature_to_model)
     targets = np.empty((source.n_frames, len(driven), 4, 4))
     for f in range(source.n_frames):
@@ -47,18 +44,27 @@ def motion_from_configurations(character: Character, source: Motion, q: np.ndarr
     basis = source.basis_matrices()
     pose = np.empty_like(basis)
     slot = {b: k for k, b in enumerate(driven)}
-    pelvis = character.segments[0].bone
     for b, p in enumerate(sk.parents):
         offset = sk.rest[b] if p < 0 else np.linalg.inv(sk.rest[p]) @ sk.rest[b]
         frame_of_parent = offset if p < 0 else pose[:, p] @ offset
         if b in slot:
             local = np.linalg.inv(frame_of_parent) @ targets[:, slot[b]]
             out.rotations[:, b] = quaternions_from_matrices(local[:, :3, :3] / source.scales[:, b, None, :])
-            if b == pelvis:
-                out.locations[:, b] = local[:, :3, 3]
+            out.locations[:, b] = local[:, :3, 3]
             basis[:, b] = _basis(out, b)
         pose[:, b] = frame_of_parent @ basis[:, b]
     return out
+
+
+def _driven_bones(character: Character, sk) -> list[int]:
+    """Bones baked from the model: joint bones and the folded bones on the way to one."""
+    kinds = [character.bone_map[n].kind if n in character.bone_map else "outside" for n in sk.names]
+    carries = [k == "joint" for k in kinds]
+    for b in range(len(sk.names) - 1, -1, -1):
+        p = sk.parents[b]
+        if p >= 0 and carries[b] and kinds[p] == "member":
+            carries[p] = True
+    return [b for b in range(len(sk.names)) if carries[b]]
 
 
 def _basis(motion: Motion, b: int) -> np.ndarray:

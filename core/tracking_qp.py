@@ -42,6 +42,7 @@ QP_SCHEMA = {
         **{role: Field(float, low=0.0) for role in END_EFFECTOR_ROLES},
         "kp": Field(float, low=0.0),
         "kd": Field(float, low=0.0),
+        "ground_feet": Field(bool),
     },
     "forces": {
         "weight": Field(float, low=0.0),
@@ -78,6 +79,7 @@ class QPSettings:
     ee_weights: dict[str, float]  # role -> w_k
     ee_kp: float  # [1/s^2]
     ee_kd: float  # [1/s]
+    ground_feet: bool  # a foot that is down aims its lowest down point at the ground, not at the reference
     force_weight: float  # w_c [1/N^2]
     force_scale: float
     torque_scale: float
@@ -101,6 +103,7 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
         ee_weights={role: ee[role] for role in END_EFFECTOR_ROLES},
         ee_kp=ee["kp"],
         ee_kd=ee["kd"],
+        ground_feet=ee["ground_feet"],
         force_weight=fo["weight"],
         force_scale=fo["scale"],
         torque_scale=fo["torque_scale"],
@@ -168,6 +171,13 @@ class TrackingQP:
         self._cost_target = np.zeros(n_ee + model.nv)
         self._ee_rows, self._ee_drift = np.zeros((n_ee, model.nv)), np.zeros(n_ee)
         self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
+        # force points (first in PointKinematics) of the foot each end effector is, if it is one
+        feet = [layout.points[i].foot for i in layout.force_points]
+        self._ee_force_points = [
+            np.flatnonzero([f == r.removesuffix("_foot") for f in feet]) if r.endswith("_foot") else None
+            for r in roles
+        ]
+        self._force_source = np.asarray(layout.force_points)
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
@@ -266,7 +276,7 @@ class TrackingQP:
         c.update(self.kin, np.asarray(active, dtype=bool), dt)
         qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
         E, r, k = self._cost_rows, self._cost_target, len(self._ee_drift)
-        E[:k], r[:k] = self._end_effector_terms(v, q_ref, v_ref, a_ref)
+        E[:k], r[:k] = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
         r[k:] = np.sqrt(s.weight) * qdd_d
         self.P[:nv, :nv] = E.T @ E
         self.q[:nv] = -(E.T @ r)
@@ -284,11 +294,13 @@ class TrackingQP:
         self.l[self.r_cone] = c.cone_lower + s.margin
         self.u[self.r_force] = c.force_upper / s.force_scale
 
-    def _end_effector_terms(self, v, q_ref, v_ref, a_ref) -> tuple[np.ndarray, np.ndarray]:
+    def _end_effector_terms(self, v, q_ref, v_ref, a_ref, active) -> tuple[np.ndarray, np.ndarray]:
         """Weighted rows sqrt(w) J_k (6K, nv) and targets sqrt(w) (pdd_k,d - dJ_k v) (6K,).
 
         Per end effector 6 rows, world-aligned at the frame: linear then angular. The error of the
-        orientation is log3(R_ref R^T), in the world frame [rad].
+        orientation is log3(R_ref R^T), in the world frame [rad]. With `ground_feet`, a foot with
+        points down aims its height so that its lowest down point is on the ground (at rest there):
+        mocap feet float and sink, and a foot that hovers cannot push.
         """
         m, d, dr, s = self.model, self.data, self.data_ref, self.settings
         if not self._ee_frames:
@@ -305,6 +317,12 @@ class TrackingQP:
             err[6 * i + 3 : 6 * i + 6] = pin.log3(target.rotation @ now.rotation.T)
             self._ee_vel_ref[k] = pin.getFrameVelocity(m, dr, f, lwa).vector
             self._ee_acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
+            points = self._ee_force_points[i]
+            if s.ground_feet and points is not None:
+                down = points[active[self._force_source[points]]]
+                if len(down):
+                    err[6 * i + 2] = self.contacts.ground - self.kin.position[down, 2].min()
+                    self._ee_vel_ref[6 * i + 2] = self._ee_acc_ref[6 * i + 2] = 0.0
         a_des = self._ee_acc_ref + s.ee_kp * err + s.ee_kd * (self._ee_vel_ref - rows @ v)
         sw = self._ee_sqrt_w
         return rows * sw[:, None], sw * (a_des - drift)
