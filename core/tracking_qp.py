@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+import scipy.linalg
 from scipy.linalg import lapack
 
 from .contact_cases import ContactLayout
@@ -335,6 +336,7 @@ class TrackingQP:
         res = self.solver.solve()
         iterations, relaxed = res.iterations, ()
         l, u = self.l.copy(), self.u.copy()
+        self._bounds_used = (l, u)
         for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound)):
             if res.solved or len(rows) == 0:
                 continue
@@ -345,10 +347,28 @@ class TrackingQP:
             relaxed += (name,)
         return res, relaxed, iterations
 
+    def _onto_active_set(self, x: np.ndarray, l: np.ndarray, u: np.ndarray, rounds: int = 3) -> np.ndarray:
+        """OSQP meets the rows to about eps: move x by the least change that puts it exactly on the
+        rows it touches or crosses (equalities, and inequalities within `tol` of a bound), so that
+        the equations of motion, the cones and lambda >= 0 hold to round-off. A cheap exact polish."""
+        A, tol = self.A, 1e-6
+        for _ in range(rounds):
+            ax = A @ x
+            low, high = ax < l + tol, ax > u - tol
+            touched = low | high
+            target = np.where(low, l, u)
+            gap = target[touched] - ax[touched]
+            if not touched.any() or np.abs(gap).max() < 1e-10:
+                break
+            x = x + scipy.linalg.lstsq(A[touched], gap, lapack_driver="gelsy", check_finite=False)[0]
+        return x
+
     def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
         """Forces from lambda, root accelerations that meet the root rows exactly, torques by RNEA."""
         nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
         x = res.x if np.isfinite(res.x).all() else np.zeros(self.n)  # OSQP returns nan when infeasible
+        if res.solved:
+            x = self._onto_active_set(x, *self._bounds_used)
         qdd = x[:nv].copy()
         lam = np.minimum(np.maximum(x[self.c_lam] * s.force_scale, 0.0), c.force_upper)
         gen_force = lam @ c.gen_rows  # J_c^T f
