@@ -175,7 +175,8 @@ class Simulation:
                 groups += [g for g in step.relaxed if g not in groups]
             if i == 0:
                 r.forces[f] = step.forces
-                r.force_positions[f] = self.qp.kin.position[self.layout.force_points]
+                # PointKinematics lists the force points first
+                r.force_positions[f] = self.qp.kin.position[: len(self.layout.force_points)]
             if not step.solved:
                 r.failed.append(f)
                 self._resync(last)
