@@ -44,6 +44,7 @@ QP_SCHEMA = {
         "kp": Field(float, low=0.0),
         "kd": Field(float, low=0.0),
         "ground_feet": Field(bool),
+        "ground_weight": Field(float, low=0.0),
     },
     "forces": {
         "weight": Field(float, low=0.0),
@@ -81,6 +82,7 @@ class QPSettings:
     ee_kp: float  # [1/s^2]
     ee_kd: float  # [1/s]
     ground_feet: bool  # a foot that is down aims its lowest down point at the ground, not at the reference
+    ground_weight: float  # weight of that height row (instead of the foot's own weight)
     force_weight: float  # w_c [1/N^2]
     force_scale: float
     torque_scale: float
@@ -105,6 +107,7 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
         ee_kp=ee["kp"],
         ee_kd=ee["kd"],
         ground_feet=ee["ground_feet"],
+        ground_weight=ee["ground_weight"],
         force_weight=fo["weight"],
         force_scale=fo["scale"],
         torque_scale=fo["torque_scale"],
@@ -309,6 +312,7 @@ class TrackingQP:
         pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
         rows, drift, err = self._ee_rows, self._ee_drift, self._ee_err
         lwa = pin.LOCAL_WORLD_ALIGNED
+        self._grounded = []
         for i, f in enumerate(self._ee_frames):
             k = slice(6 * i, 6 * i + 6)
             now, target = pin.updateFramePlacement(m, d, f), pin.updateFramePlacement(m, dr, f)
@@ -324,8 +328,10 @@ class TrackingQP:
                 if len(down):
                     err[6 * i + 2] = self.contacts.ground - self.kin.position[down, 2].min()
                     self._ee_vel_ref[6 * i + 2] = self._ee_acc_ref[6 * i + 2] = 0.0
+                    self._grounded.append(6 * i + 2)
         a_des = self._ee_acc_ref + s.ee_kp * err + s.ee_kd * (self._ee_vel_ref - rows @ v)
-        sw = self._ee_sqrt_w
+        sw = self._ee_sqrt_w.copy()
+        sw[self._grounded] = np.sqrt(s.ground_weight)
         return rows * sw[:, None], sw * (a_des - drift)
 
     def solve_qp(self) -> tuple[QPResult, tuple[str, ...], int]:
