@@ -21,6 +21,7 @@ import numpy as np
 from .character import Character, build_character
 from .contact_cases import build_layout, load_case
 from .contact_schedule import ContactSchedule, detect_contacts
+from .metrics import before_after, motion_series, tracking_series
 from .motion import Motion
 from .pose_from_model import motion_from_configurations
 from .reference import Reference, build_reference
@@ -54,6 +55,7 @@ class CleanSettings:
     # (F, 2) per frame of the motion and foot (left, right): +1 force contact, -1 force none, 0 auto
     contact_overrides: np.ndarray | None = None
     blend_frames: int = 0  # frames over which the result blends from and back to the source
+    character: dict | None = None  # over presets/character/default.toml (any subset of its keys)
 
 
 @dataclass
@@ -66,8 +68,25 @@ class CleanResult:
     first_frame: int  # index into `motion` of the first simulated frame
     seconds: dict[str, float]  # wall time per stage
 
-    def report(self) -> dict:
-        """Counts a user needs: frames, recoveries, solver health (JSON-ready)."""
+    def metrics(self) -> dict:
+        """Before (the reference) and after (the simulation) on the same frames, and the tracking
+        error between them: see core/metrics.py for every definition."""
+        return before_after(
+            self.character, self.reference.q, self.simulation.q, self.reference.fps, self.schedule
+        )
+
+    def write_plots(self, out_dir, title: str = "") -> list:
+        """PNG plots of before and after into `out_dir` (needs matplotlib): see core/report_plots.py."""
+        from .report_plots import write_report_plots
+
+        ch, ref, sim = self.character, self.reference, self.simulation
+        before = motion_series(ch, ref.q, ref.fps, self.schedule)
+        after = motion_series(ch, sim.q, ref.fps, self.schedule, contact_forces=sim.forces)
+        return write_report_plots(out_dir, before, after, tracking_series(ch, ref.q, sim.q), title=title)
+
+    def report(self, metrics: bool = True) -> dict:
+        """What a user needs (JSON-ready): frames, recoveries, solver health and, unless `metrics` is
+        False, the metrics before and after."""
         sim = self.simulation
         offset = self.motion.frame_start + self.first_frame
         return {
@@ -83,6 +102,7 @@ class CleanResult:
             "max_cone_violation": float(sim.cone_violation.max()),
             "mean_iterations_per_frame": float(sim.iterations.mean()),
             "seconds": self.seconds,
+            **({"metrics": _plain(self.metrics())} if metrics else {}),
         }
 
 
@@ -99,7 +119,7 @@ class Cleaner:
         clip = _slice(motion, first, last)
         rig = detect_rig(motion.skeleton, rig_map=s.rig_map, pose=motion.pose_matrices()[0])
         self.character = build_character(
-            clip, rig, total_mass=s.total_mass, segment_inertias=segment_inertias
+            clip, rig, total_mass=s.total_mass, settings=s.character, segment_inertias=segment_inertias
         )
         self.reference = build_reference(self.character, clip, fps=s.fps)
         self.clip = clip
@@ -174,6 +194,19 @@ def clean_motion(
         if progress is not None and progress(cleaner.progress, "simulating") is False:
             raise Cancelled("cancelled by the user")
     return cleaner.result()
+
+
+def _plain(value):
+    """numpy scalars and arrays inside a report, as JSON-ready Python numbers and lists."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def _frame_span(motion: Motion, frames: tuple[int, int] | None) -> tuple[int, int]:

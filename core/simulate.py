@@ -135,6 +135,7 @@ class Simulation:
             cone_violation=np.zeros(n),
         )
         self.frame = 0
+        self._point_frames = [(p.joint, p.local) for p in layout.points]
         self.q, self.v = reference.q[0].copy(), reference.v[0].copy()
         self.qp.reset(self.q, self.v, self.active[0])
         self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
@@ -166,9 +167,11 @@ class Simulation:
             q_ref = pin.interpolate(self.model, ref.q[f], ref.q[last], s)
             v_ref = (1 - s) * ref.v[f] + s * ref.v[last]
             a_ref = (1 - s) * ref.a[f] + s * ref.a[last]
-            step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, self.active[f], dt)
+            active = self.active[f] | self._touching(self.q)
+            step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, active, dt)
             r.iterations[f] += step.iterations
-            r.eom_residual[f] = max(r.eom_residual[f], step.eom_residual)
+            if step.solved:  # an unsolved step is not integrated: the state re-syncs instead
+                r.eom_residual[f] = max(r.eom_residual[f], step.eom_residual)
             r.cone_violation[f] = max(r.cone_violation[f], step.cone_violation)
             if step.relaxed:
                 groups = r.relaxed.setdefault(f, [])
@@ -187,6 +190,13 @@ class Simulation:
                 r.falls.append(f)
                 self._resync(last)
         self.frame += 1
+
+    def _touching(self, q: np.ndarray) -> np.ndarray:
+        """(P,) points at or below the ground (within the case's touch tolerance): a foot that the
+        schedule has in the air still cannot pass through the floor, and may push where it touches."""
+        pin.forwardKinematics(self.model, self.data, q)
+        z = np.array([self.data.oMi[j].act(p)[2] for j, p in self._point_frames])
+        return z < self.character.ground_height + self.layout.case.touch_tolerance
 
     def _fallen(self, f: int) -> bool:
         fall = self.settings["fall"]

@@ -378,8 +378,12 @@ class TrackingQP:
         qdd = x[:nv].copy()
         lam = np.minimum(np.maximum(x[self.c_lam] * s.force_scale, 0.0), c.force_upper)
         gen_force = lam @ c.gen_rows  # J_c^T f
-        m_root = self.A[:6, :nv] / self._eom_scale
-        qdd[:6] += lapack.dposv(m_root[:, :6], gen_force[:6] - d.nle[:6] - m_root @ qdd)[1]
+        # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
+        # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
+        m_rr = self.A[:6, :6] / self._eom_scale
+        for _ in range(3):
+            tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
+            qdd[:6] -= lapack.dposv(m_rr, tau_full[:6])[1]
         tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
         scale = max(np.linalg.norm(d.nle), np.linalg.norm(gen_force), 1.0)
         violation = float(np.max(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off rows: -inf

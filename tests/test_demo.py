@@ -1,4 +1,4 @@
-"""`footcontact demo` runs on a fresh scene and writes what it promises."""
+"""`footcontact demo` runs the pipeline on a fresh scene and writes what it promises."""
 
 import json
 
@@ -13,25 +13,45 @@ from foot_contact_physics.addon.scene_import import load_armature
 pytestmark = pytest.mark.blender_api
 
 
-def test_demo_writes_source_cleaned_blend_and_report(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "report.json").read_text())
-    assert report["round_trip_max_error_mm"] < 0.1
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--out", str(out)]) == 0
+    return out, json.loads((out / "report.json").read_text())
+
+
+def test_demo_writes_source_cleaned_blend_plots_and_report(demo):
+    out, report = demo
+    for name in ("source.bvh", "cleaned.bvh", "demo.blend", "feet.png", "zmp.png", "report.json"):
+        assert (out / name).stat().st_size > 0
     assert report["frames"] == 180
-    printed = capsys.readouterr().out
-    for name in ("source.bvh", "cleaned.bvh", "demo.blend", "report.json"):
-        assert (tmp_path / name).stat().st_size > 0
-        assert str(tmp_path / name) in printed
+    assert not list(out.glob(".*partial"))
 
-    source = load_armature(tmp_path / "source.bvh")
+
+def test_demo_cleaning_fixes_skate_penetration_and_balance(demo):
+    _, report = demo
+    before, after = report["metrics"]["before"], report["metrics"]["after"]
+    assert after["skate_mm"] < 0.5 * before["skate_mm"]
+    assert after["zmp_out_pct"] < 0.5 * before["zmp_out_pct"]
+    assert after["penetrate_mm"] < 1.0
+    assert report["max_eom_residual"] < 1e-6
+
+
+def test_the_blend_keeps_both_actions_and_the_bvh_is_the_cleaned_action(demo):
+    out, report = demo
+    bpy.ops.wm.open_mainfile(filepath=str(out / "demo.blend"))
+    assert {report["source_action"], report["cleaned_action"]} <= {a.name for a in bpy.data.actions}
+    armature = next(ob for ob in bpy.data.objects if ob.type == "ARMATURE")
+    assert armature.animation_data.action.name == report["cleaned_action"]
     frames = range(1, report["frames"] + 1)
-    heads = world_heads(source, frames)
-    cleaned = load_armature(tmp_path / "cleaned.bvh")
-    assert np.abs(world_heads(cleaned, frames) - heads).max() < 1e-4  # metres
-
-    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "demo.blend"))
-    actions = {a.name for a in bpy.data.actions}
-    assert {report["source_action"], report["cleaned_action"]} <= actions
+    names = [b.name for b in armature.pose.bones]
+    baked = world_heads(armature, frames)
+    cleaned = load_armature(out / "cleaned.bvh")
+    order = [names.index(b.name) for b in cleaned.pose.bones]
+    from_bvh = world_heads(cleaned, frames)
+    assert np.abs(from_bvh - baked[:, order]).max() < 1e-4  # metres
+    source = load_armature(out / "source.bvh")
+    assert np.abs(world_heads(source, frames) - from_bvh).max() > 0.01  # the cleaning changed it
 
 
 def test_demo_reports_an_unwritable_folder(tmp_path, capsys):

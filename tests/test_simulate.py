@@ -9,8 +9,7 @@ from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
 from foot_contact_physics.core.procedural_walk import procedural_walk
 
-# The CMU rig's residual is 3.5e-6 (see the issue notes): these per-step checks run on the Bandai clip.
-CLIPS = ["bandai_2_walk-turn-left_normal_001.bvh"]
+CLIPS = ["bandai_2_walk-turn-left_normal_001.bvh", "cmu_07_01_walk.bvh"]
 
 
 def record_steps(cleaner: Cleaner) -> list:
