@@ -8,7 +8,7 @@ from . import dependencies
 
 # Submodules with register() and unregister(), registered in this order and unregistered in reverse.
 # Imported only in register(), once Pinocchio's cmeel prefix is on sys.path.
-MODULES = ("preferences",)
+MODULES = ("preferences", "properties", "presets_menu", "contact_strip", "overlay", "operators", "panels")
 
 
 def register() -> None:

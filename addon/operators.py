@@ -1,0 +1,416 @@
+"""Operators: clean the active armature's action (modal, in chunks), analyse it, switch results.
+
+A clean reads the source action into arrays when it starts, simulates them in chunks of about
+`TICK_SECONDS` (a window-manager timer drives the chunks, so Blender stays responsive), and only
+writes when the last frame is done: cancelling before that leaves the file exactly as it was,
+and the single write at the end is the operator's one undo step. In background mode there is no
+event loop; `execute` runs the same chunks back to back.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import ClassVar
+
+import bpy
+import numpy as np
+
+from ..core.clip_stats import clip_stats
+from ..core.inspection import foot_points, frame_trajectories
+from ..core.motion import Motion
+from ..core.pipeline import FOOT_SIDES, Cleaner, CleanResult, CleanSettings
+from .action_io import action_api, read_motion, write_action
+from .contact_strip import (
+    RESULT_KEY,
+    SCHEDULE_KEY,
+    SOURCE_KEY,
+    is_result,
+    overrides_for,
+    result_track,
+    source_action,
+    tag_redraw,
+    write_track,
+)
+from .inspect_command import mesh_inertias
+from .overlay import RESULTS, result_frames
+from .properties import FootContactSettings
+
+TICK_SECONDS = 0.05
+REPORT_KEY = "foot_contact_report"
+FPS_WARNING_KEY = "foot_contact_fps_warning"
+
+
+@dataclass
+class CleanJob:
+    """A clean in progress: the core's resumable `Cleaner` and the names of what it will write to
+    (names, not references: the user may edit, undo or delete while it runs)."""
+
+    object_name: str
+    source_name: str
+    cleaner: Cleaner
+    fps_warning: str | None
+    use_nla: bool
+    started: float
+
+    @property
+    def done(self) -> bool:
+        return self.cleaner.done
+
+    def step(self, budget: float) -> None:
+        """Simulate frames for about `budget` [s] (at least one frame)."""
+        deadline = time.perf_counter() + budget
+        self.cleaner.advance(1)
+        while not self.cleaner.done and time.perf_counter() < deadline:
+            self.cleaner.advance(1)
+
+    def frames_done(self) -> tuple[int, int]:
+        sim = self.cleaner.simulation
+        return sim.frame, sim.reference.n_frames
+
+
+def start_job(context: bpy.types.Context) -> CleanJob:
+    """Read the active armature's source action and set up the core; changes nothing in the file.
+    Raises ValueError (a one-line reason) on input the core cannot use."""
+    obj, settings = context.active_object, context.scene.foot_contact
+    fps = settings.fps if settings.use_fps_override else None
+    motion, source = _read_source(obj, fps)
+    clean = CleanSettings(
+        case=settings.case,
+        total_mass=settings.total_mass,
+        mu=settings.mu,
+        fps=fps,
+        frames=_frame_range(settings, context.scene, motion.frame_start, motion.frame_end),
+        rig_map=settings.rig_map(),
+        contact_overrides=overrides_for(source, motion.frame_start, motion.n_frames),
+        blend_frames=settings.blend_frames,
+        character={"sex": settings.sex.lower()},
+    )
+    _check_writable(obj, motion)
+    cleaner = Cleaner(motion, clean, segment_inertias=mesh_inertias(obj))
+    # CleanSettings names a simulation preset; the loop reads its substeps afresh every frame.
+    cleaner.simulation.settings["substeps"] = settings.substeps
+    warning = frame_rate_warning(cleaner)
+    return CleanJob(obj.name, source.name, cleaner, warning, settings.use_nla, time.perf_counter())
+
+
+def frame_rate_warning(cleaner: Cleaner) -> str | None:
+    """The clip-statistics warning that the frame rate is implausible for a human, or None."""
+    character, reference = cleaner.character, cleaner.reference
+    positions = frame_trajectories(character.model, reference.q, foot_points(character)[0])
+    return clip_stats(reference.q[:, :3], positions, reference.fps).frame_rate_warning
+
+
+def finish_job(context: bpy.types.Context, job: CleanJob) -> str:
+    """Bake the finished job as the new action '<source>.physics' and return the report line.
+    Raises ValueError, having changed nothing, when the armature can no longer take it."""
+    obj, source = bpy.data.objects.get(job.object_name), bpy.data.actions.get(job.source_name)
+    if obj is None or source is None:
+        raise ValueError("the armature or its action was removed while cleaning; nothing was written")
+    result = job.cleaner.result()
+    _check_writable(obj, result.motion)  # before the first change: a failure leaves nothing half-done
+    numbers = result.metrics()
+    store_analysis(source, job)
+    previous = bpy.data.actions.get(source.get(RESULT_KEY, ""))
+    assign_action(obj, source)
+    if previous is not None:
+        _replace(obj, previous)
+    physics = write_action(obj, result.motion, f"{source.name}.physics")
+    physics[SOURCE_KEY] = source
+    source[RESULT_KEY] = physics.name
+    seconds = time.perf_counter() - job.started
+    physics[REPORT_KEY] = _summary(result, numbers, job.cleaner.settings.case, seconds)
+    RESULTS[physics.name] = result_frames(result)
+    if job.use_nla:
+        _to_nla(obj, physics)
+    if job.cleaner.settings.fps:
+        render, fps = context.scene.render, job.cleaner.settings.fps
+        render.fps, render.fps_base = round(fps), round(fps) / fps
+    return report_line(physics.name, physics[REPORT_KEY])
+
+
+def store_analysis(source: bpy.types.Action, job: CleanJob) -> None:
+    """Keep the schedule the core uses and the frame-rate check (with the rate it judged) with the
+    source action."""
+    cleaner = job.cleaner
+    down = [cleaner.schedule.foot(side).active for side in FOOT_SIDES]
+    first = cleaner.source.frame_start + cleaner.first_frame
+    write_track(source, SCHEDULE_KEY, first, np.column_stack(down).astype(int))
+    source[FPS_WARNING_KEY] = {"fps": cleaner.reference.fps, "text": job.fps_warning or ""}
+
+
+def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
+    """Make `action` the active action of `obj`, on a slot suited to it (Blender 4.4+)."""
+    anim = obj.animation_data_create()
+    anim.action = action
+    if action_api() == "slotted" and anim.action_slot is None and anim.action_suitable_slots:
+        anim.action_slot = anim.action_suitable_slots[0]
+
+
+def report_line(name: str, r: Mapping) -> str:
+    """One line with the key numbers of a stored report."""
+    return (
+        f"'{name}': frames {r['first']}-{r['last']} in {r['seconds']:.1f} s, {r['resynced']} re-synced "
+        f"({r['falls']} falls); skate {r['skate_before']:.1f} -> {r['skate_after']:.1f} mm, penetration "
+        f"{r['penetrate_before']:.1f} -> {r['penetrate_after']:.1f} mm, ZMP out "
+        f"{r['zmp_out_before']:.0f}% -> {r['zmp_out_after']:.0f}%"
+    )
+
+
+def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> dict:
+    report = result.report(metrics=False)
+    first = result.motion.frame_start + result.first_frame
+    before, after = numbers["before"], numbers["after"]
+    return {
+        "case": case,
+        "first": first,
+        "last": first + report["frames"] - 1,
+        "frames": report["frames"],
+        "fps": report["fps"],
+        "seconds": seconds,
+        "resynced": len(report["resynced_frames"]),
+        "falls": len(report["fall_frames"]),
+        "failed": len(report["failed_frames"]),
+        "relaxed": len(report["relaxed_frames"]),
+        **{
+            f"{key}_{when}": float(values[f"{key}_{unit}"])
+            for key, unit in (("skate", "mm"), ("penetrate", "mm"), ("zmp_out", "pct"))
+            for when, values in (("before", before), ("after", after))
+        },
+        "rms_local_mm": float(numbers["tracking"]["rms_local_mm"]),
+    }
+
+
+def _check_writable(obj: bpy.types.Object, motion: Motion) -> None:
+    """What `write_action` would refuse, checked before anything is simulated or changed."""
+    if obj.type != "ARMATURE":
+        raise ValueError(f"'{obj.name}' is no longer an armature; nothing was written")
+    anim = obj.animation_data
+    if anim is not None and anim.use_tweak_mode:
+        raise ValueError(f"armature '{obj.name}' is in NLA tweak mode; exit tweak mode before cleaning")
+    missing = [name for name in motion.skeleton.names if name not in obj.pose.bones]
+    if missing:
+        raise ValueError(f"armature '{obj.name}' lost the bones {missing[:5]}; nothing was written")
+
+
+def _read_source(obj: bpy.types.Object | None, fps: float | None) -> tuple[Motion, bpy.types.Action]:
+    """(motion, source action): the source's keys, even while a result is the active action."""
+    source = source_action(obj)
+    anim = obj.animation_data if source is not None else None
+    if source is None or anim.action == source:
+        motion = read_motion(obj, fps=fps)
+        return motion, obj.animation_data.action
+    shown = (anim.action, anim.action_slot if action_api() == "slotted" else None)
+    try:
+        assign_action(obj, source)
+        motion = read_motion(obj, fps=fps)
+    finally:
+        anim.action = shown[0]
+        if shown[1] is not None:
+            anim.action_slot = shown[1]
+    return motion, source
+
+
+def _frame_range(
+    settings: FootContactSettings, scene: bpy.types.Scene, first: int, last: int
+) -> tuple[int, int]:
+    """The frames to simulate, (first, last) inclusive; the scene's range is cut to the action's."""
+    if settings.range_mode == "ACTION":
+        return first, last
+    if settings.range_mode == "CUSTOM":
+        return settings.frame_start, settings.frame_end
+    if scene.use_preview_range:
+        start, end = scene.frame_preview_start, scene.frame_preview_end
+    else:
+        start, end = scene.frame_start, scene.frame_end
+    if end < first or start > last:
+        raise ValueError(f"the scene's frames {start}-{end} miss the action's frames {first}-{last}")
+    return max(start, first), min(end, last)
+
+
+def _replace(obj: bpy.types.Object, previous: bpy.types.Action) -> None:
+    """Drop an earlier result of the same source so the new one takes its name: the NLA tracks
+    that only play it, then the action itself unless something else still uses it."""
+    anim = obj.animation_data
+    for track in list(anim.nla_tracks):
+        if track.strips and all(strip.action == previous for strip in track.strips):
+            anim.nla_tracks.remove(track)
+    if previous.users == 0:
+        bpy.data.actions.remove(previous)
+
+
+def _to_nla(obj: bpy.types.Object, physics: bpy.types.Action) -> None:
+    """Move the new result from the active action into a strip on a new NLA track that plays it."""
+    anim = obj.animation_data
+    slot = anim.action_slot if action_api() == "slotted" else None
+    track = anim.nla_tracks.new()
+    track.name = physics.name
+    strip = track.strips.new(physics.name, int(physics.frame_range[0]), physics)
+    if slot is not None:
+        strip.action_slot = slot
+    anim.action = None
+
+
+class CleanRun:
+    """The modal side of one clean: its job, the timer that drives it, the progress it shows."""
+
+    def __init__(self, context: bpy.types.Context) -> None:
+        self.job = start_job(context)
+        wm = context.window_manager
+        self.timer = wm.event_timer_add(TICK_SECONDS, window=context.window)
+        wm.progress_begin(0, 100)
+        self.show_progress(context)
+
+    def handle(self, context: bpy.types.Context, event) -> tuple[set[str], tuple[str, str] | None]:
+        """React to `event`: a timer tick runs a chunk, Esc or right-click cancels. Returns the
+        operator's result and an optional (level, message) report."""
+        if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
+            self.end(context)
+            return {"CANCELLED"}, ("WARNING", "Foot contact clean cancelled; nothing was changed")
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}, None
+        try:
+            self.job.step(TICK_SECONDS)
+            if not self.job.done:
+                self.show_progress(context)
+                return {"RUNNING_MODAL"}, None
+            message = finish_job(context, self.job)
+        except ValueError as err:
+            self.end(context)
+            return {"CANCELLED"}, ("ERROR", str(err))
+        except BaseException:
+            self.end(context)
+            raise
+        self.end(context)
+        return {"FINISHED"}, ("INFO", message)
+
+    def show_progress(self, context: bpy.types.Context) -> None:
+        done, total = self.job.frames_done()
+        context.window_manager.progress_update(round(100 * done / total))
+        if context.workspace is not None:
+            context.workspace.status_text_set(
+                f"Foot Contact: simulating frame {done} of {total} ({100 * done // total}%), Esc to cancel"
+            )
+
+    def end(self, context: bpy.types.Context) -> None:
+        wm = context.window_manager
+        if self.timer is not None:
+            wm.event_timer_remove(self.timer)
+            self.timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+
+
+class CleanFootContact(bpy.types.Operator):
+    """Simulate the active armature's action with physical foot contact and bake it as a new action
+    '<action>.physics' (the original is kept); Esc cancels"""
+
+    bl_idname = "footcontact.clean"
+    bl_label = "Clean Foot Contact"
+    bl_options: ClassVar[set[str]] = {"REGISTER", "UNDO"}
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._run = CleanRun(context)
+        except ValueError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        if self._run.job.fps_warning:
+            self.report({"WARNING"}, self._run.job.fps_warning)
+        context.window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        result, report = self._run.handle(context, event)
+        if report is not None:
+            self.report({report[0]}, report[1])
+        if "FINISHED" in result:
+            tag_redraw(context)
+        return result
+
+    def cancel(self, context: bpy.types.Context) -> None:
+        self._run.end(context)
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            job = start_job(context)
+            while not job.done:
+                job.step(TICK_SECONDS)
+            message = finish_job(context, job)
+        except ValueError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        if job.fps_warning:
+            self.report({"WARNING"}, job.fps_warning)
+        self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+
+class AnalyzeClip(bpy.types.Operator):
+    """Detect the foot contacts (with your overrides) and check the frame rate, without simulating"""
+
+    bl_idname = "footcontact.analyze"
+    bl_label = "Analyze Clip"
+    bl_options: ClassVar[set[str]] = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            job = start_job(context)
+        except ValueError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        source = bpy.data.actions[job.source_name]
+        store_analysis(source, job)
+        feet = ", ".join(
+            f"{side} down {100 * s.active.mean():.0f}% in {len(s.spans)} spans"
+            for side, s in zip(FOOT_SIDES, job.cleaner.schedule.feet(), strict=True)
+        )
+        if job.fps_warning:
+            self.report({"WARNING"}, job.fps_warning)
+        flight = int(job.cleaner.schedule.flight.sum())
+        self.report({"INFO"}, f"'{source.name}': {feet}, {flight} flight frames")
+        tag_redraw(context)
+        return {"FINISHED"}
+
+
+class SwitchAction(bpy.types.Operator):
+    """Switch the armature between its original action and its physics result"""
+
+    bl_idname = "footcontact.switch_action"
+    bl_label = "Switch Original / Physics"
+    bl_options: ClassVar[set[str]] = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        obj = context.active_object
+        source = source_action(obj)
+        if source is None:
+            self.report({"ERROR"}, "Select an armature with an action")
+            return {"CANCELLED"}
+        anim, track = obj.animation_data, result_track(obj)
+        if is_result(anim.action) or (anim.action is None and track is not None and not track.mute):
+            if track is not None:
+                track.mute = True
+            assign_action(obj, source)
+            shown = source.name
+        elif track is not None and track.mute:
+            track.mute = False
+            anim.action = None
+            shown = track.name
+        else:
+            result = bpy.data.actions.get(source.get(RESULT_KEY, ""))
+            if result is None:
+                self.report({"ERROR"}, f"'{source.name}' has no physics result; run Clean Foot Contact first")
+                return {"CANCELLED"}
+            assign_action(obj, result)
+            shown = result.name
+        self.report({"INFO"}, f"'{obj.name}' now plays '{shown}'")
+        tag_redraw(context)
+        return {"FINISHED"}
+
+
+CLASSES = (CleanFootContact, AnalyzeClip, SwitchAction)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

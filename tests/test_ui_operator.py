@@ -1,0 +1,319 @@
+"""The animator's operators, run for real in background Blender: clean, cancel, undo, switch, contacts.
+
+Clips: the project's generated pivot-turn walk (needs no shared data) and a shared Bandai BVH
+turn (skipped when /work/shared/mocap is absent), imported with Blender's own importer.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import foot_contact_physics  # noqa: E402
+from foot_contact_physics.addon.action_io import action_api, write_action  # noqa: E402
+from foot_contact_physics.addon.armature_build import build_armature  # noqa: E402
+from foot_contact_physics.addon.contact_strip import (  # noqa: E402
+    OVERRIDES_KEY,
+    SCHEDULE_KEY,
+    SOURCE_KEY,
+    read_track,
+)
+from foot_contact_physics.addon.operators import CleanRun, start_job  # noqa: E402
+from foot_contact_physics.addon.overlay import RESULTS, frame_lines  # noqa: E402
+from foot_contact_physics.core.motion import Motion, Skeleton  # noqa: E402
+from foot_contact_physics.core.procedural_walk import procedural_walk, walk_skeleton  # noqa: E402
+
+pytestmark = pytest.mark.blender_api
+
+BANDAI = "bandai_2_walk-turn-left_normal_001.bvh"
+TIMER = SimpleNamespace(type="TIMER", value="NOTHING")
+ESC = SimpleNamespace(type="ESC", value="PRESS")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    foot_contact_physics.register()
+    yield
+    foot_contact_physics.unregister()
+
+
+@pytest.fixture
+def walk(empty_scene) -> bpy.types.Object:
+    """The generated walk (3 s, a pivot turn halfway) keyed on a new armature, active."""
+    motion = procedural_walk(fps=30.0, seconds=3.0)
+    empty_scene.render.fps, empty_scene.render.fps_base = 30, 1.0
+    empty_scene.frame_start, empty_scene.frame_end = motion.frame_start, motion.frame_end
+    obj = build_armature(motion.skeleton, "Walker")
+    write_action(obj, motion, motion.name)
+    return obj
+
+
+@pytest.fixture
+def bandai(empty_scene, mocap_dir) -> bpy.types.Object:
+    bpy.ops.import_anim.bvh(
+        filepath=str(mocap_dir / BANDAI),
+        rotate_mode="NATIVE",
+        update_scene_fps=True,
+        update_scene_duration=True,
+    )
+    return bpy.context.active_object
+
+
+def action_fcurves(action: bpy.types.Action) -> list[bpy.types.FCurve]:
+    if action_api() == "legacy":
+        return list(action.fcurves)
+    return [
+        fc
+        for layer in action.layers
+        for strip in layer.strips
+        for bag in strip.channelbags
+        for fc in bag.fcurves
+    ]
+
+
+def keys_hash(action: bpy.types.Action) -> str:
+    """Digest of every key (frame, value, handles, interpolation) of every F-curve of `action`."""
+    digest = hashlib.sha256()
+    for fc in sorted(action_fcurves(action), key=lambda fc: (fc.data_path, fc.array_index)):
+        digest.update(f"{fc.data_path}[{fc.array_index}]".encode())
+        points = fc.keyframe_points
+        for prop, width in (("co", 2), ("handle_left", 2), ("handle_right", 2), ("interpolation", 1)):
+            values = np.empty(width * len(points), dtype=np.float32 if width == 2 else np.int32)
+            points.foreach_get(prop, values)
+            digest.update(values.tobytes())
+    return digest.hexdigest()
+
+
+def key_frames(fc: bpy.types.FCurve) -> np.ndarray:
+    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+    fc.keyframe_points.foreach_get("co", co)
+    return co[0::2]
+
+
+def data_state() -> dict:
+    """What a failed or cancelled clean must leave alone."""
+    return {
+        "actions": sorted(a.name for a in bpy.data.actions),
+        "objects": sorted(o.name for o in bpy.data.objects),
+        "props": {a.name: sorted(a.keys()) for a in bpy.data.actions},
+        "hashes": {a.name: keys_hash(a) for a in bpy.data.actions},
+        "active": {
+            o.name: (o.animation_data.action.name if o.animation_data and o.animation_data.action else None)
+            for o in bpy.data.objects
+        },
+        "fps": (bpy.context.scene.render.fps, bpy.context.scene.render.fps_base),
+    }
+
+
+def test_clean_bakes_a_new_action_on_the_shared_clip(bandai, capfd):
+    source = bandai.animation_data.action
+    source_name, before = source.name, keys_hash(source)
+    started = time.perf_counter()
+    assert bpy.ops.footcontact.clean() == {"FINISHED"}
+    seconds = time.perf_counter() - started
+
+    physics = bandai.animation_data.action
+    assert physics.name == f"{source_name}.physics"
+    assert physics[SOURCE_KEY] == bpy.data.actions[source_name]
+    original = bpy.data.actions[source_name]
+    assert original.use_fake_user and keys_hash(original) == before
+    if action_api() == "slotted":
+        assert bandai.animation_data.action_slot is not None
+
+    first, last = (round(f) for f in original.frame_range)
+    frames = np.arange(first, last + 1)
+    curves = action_fcurves(physics)
+    assert curves
+    for fc in curves:  # every frame keyed, or a constant channel keyed at both ends
+        keyed = key_frames(fc)
+        assert np.array_equal(keyed, frames) or (
+            np.array_equal(keyed, frames[[0, -1]]) and fc.evaluate(first) == fc.evaluate(last)
+        )
+    hips = [
+        fc for fc in curves if fc.data_path.startswith('pose.bones["Hips"]') and "scale" not in fc.data_path
+    ]
+    assert hips and all(len(fc.keyframe_points) == len(frames) for fc in hips)
+    moved = {fc.data_path for fc in curves if len(fc.keyframe_points) == len(frames)}
+    assert len(moved) > 20  # the simulated bones, not only the root
+
+    report = physics["foot_contact_report"]
+    assert (report["first"], report["last"]) == (first, last)
+    info = capfd.readouterr().out
+    assert "re-synced" in info and "skate" in info and "ZMP out" in info
+    print(f"\nfootcontact.clean on {BANDAI}: {len(frames)} frames in {seconds:.2f} s")
+
+
+def test_switch_action_toggles_original_and_physics(walk):
+    source = walk.animation_data.action.name
+    assert bpy.ops.footcontact.clean() == {"FINISHED"}
+    physics = walk.animation_data.action.name
+    assert bpy.ops.footcontact.switch_action() == {"FINISHED"}
+    assert walk.animation_data.action.name == source
+    if action_api() == "slotted":
+        assert walk.animation_data.action_slot is not None
+    assert bpy.ops.footcontact.switch_action() == {"FINISHED"}
+    assert walk.animation_data.action.name == physics
+
+
+def test_clean_again_replaces_the_earlier_result(walk):
+    source = walk.animation_data.action.name
+    assert bpy.ops.footcontact.clean() == {"FINISHED"}
+    # From the result, it cleans the source again; invoked in background, it runs to the end.
+    assert bpy.ops.footcontact.clean("INVOKE_DEFAULT") == {"FINISHED"}
+    assert sorted(a.name for a in bpy.data.actions) == sorted([source, f"{source}.physics"])
+
+
+def test_one_undo_step_restores_the_scene(walk):
+    name, source = walk.name, walk.animation_data.action.name
+    before = data_state()
+    bpy.ops.ed.undo_push(message="before clean")
+    assert bpy.ops.footcontact.clean("EXEC_DEFAULT", True) == {"FINISHED"}  # True: push undo, as the UI
+    assert f"{source}.physics" in bpy.data.actions
+    bpy.ops.ed.undo()
+    assert data_state() == before
+    assert bpy.data.objects[name].animation_data.action.name == source
+
+
+def test_modal_run_simulates_in_chunks_and_bakes(walk):
+    run = CleanRun(bpy.context)
+    ticks = 0
+    while True:
+        result, report = run.handle(bpy.context, TIMER)
+        ticks += 1
+        if result != {"RUNNING_MODAL"}:
+            break
+    assert result == {"FINISHED"} and report[0] == "INFO"
+    assert ticks > 1  # chunks of ~50 ms, not one blocking call
+    assert run.timer is None
+    assert walk.animation_data.action.name.endswith(".physics")
+
+
+def test_escape_cancels_and_leaves_everything_as_it_was(walk):
+    before = data_state()
+    run = CleanRun(bpy.context)
+    assert run.handle(bpy.context, TIMER)[0] == {"RUNNING_MODAL"}
+    assert not run.job.done
+    assert run.handle(bpy.context, SimpleNamespace(type="MOUSEMOVE", value="NOTHING"))[0] == {"PASS_THROUGH"}
+    result, report = run.handle(bpy.context, ESC)
+    assert result == {"CANCELLED"} and "nothing was changed" in report[1]
+    assert run.timer is None
+    assert data_state() == before
+
+
+def test_overridden_contacts_change_the_schedule_the_core_uses(walk):
+    scene, source = bpy.context.scene, walk.animation_data.action
+    assert bpy.ops.footcontact.analyze() == {"FINISHED"}
+    first, detected = read_track(source, SCHEDULE_KEY)
+    left = detected[:, 0].astype(bool)
+    down = np.flatnonzero(left)[:5] + first  # frames where the left foot is detected down
+    up = int(np.flatnonzero(~left)[0] + first)
+
+    scene.frame_preview_start, scene.frame_preview_end = int(down[0]), int(down[-1])
+    scene.use_preview_range = True
+    assert bpy.ops.footcontact.set_contact(state="NO_CONTACT", foot="LEFT", span="PREVIEW") == {"FINISHED"}
+    scene.frame_current = up
+    assert bpy.ops.footcontact.set_contact(state="CONTACT", foot="LEFT", span="CURRENT") == {"FINISHED"}
+    stored_first, stored = read_track(source, OVERRIDES_KEY)
+    assert stored[down - stored_first, 0].tolist() == [-1] * len(down)
+    assert stored[up - stored_first].tolist() == [1, 0]
+
+    job = start_job(bpy.context)
+    used = job.cleaner.schedule
+    offset = job.cleaner.source.frame_start + job.cleaner.first_frame
+    assert not used.foot("left").active[down - offset].any()
+    assert used.foot("left").active[up - offset]
+    assert np.array_equal(used.foot("right").active, detected[:, 1].astype(bool))
+
+    assert bpy.ops.footcontact.analyze() == {"FINISHED"}  # the strip now shows what the core uses
+    _, shown = read_track(source, SCHEDULE_KEY)
+    assert not shown[down - first, 0].any() and shown[up - first, 0]
+
+    scene.frame_current = int(down[0])
+    assert bpy.ops.footcontact.set_contact(state="AUTO", foot="BOTH", span="PREVIEW") == {"FINISHED"}
+    job = start_job(bpy.context)
+    assert np.array_equal(job.cleaner.schedule.foot("left").active[down - offset], left[down - first])
+
+
+def test_custom_range_to_an_nla_strip(walk):
+    settings = bpy.context.scene.foot_contact
+    settings.range_mode, settings.frame_start, settings.frame_end = "CUSTOM", 20, 60
+    settings.use_nla, settings.blend_frames = True, 4
+    source = walk.animation_data.action
+    assert bpy.ops.footcontact.clean() == {"FINISHED"}
+
+    anim = walk.animation_data
+    assert anim.action is None
+    (track,) = anim.nla_tracks
+    (strip,) = track.strips
+    physics = strip.action
+    assert physics.name == f"{source.name}.physics" and not track.mute
+    if action_api() == "slotted":
+        assert strip.action_slot is not None
+    report = physics["foot_contact_report"]
+    assert (report["first"], report["last"]) == (20, 60)
+    by_path = {(fc.data_path, fc.array_index): fc for fc in action_fcurves(source)}
+    outside = inside = 0.0
+    for fc in action_fcurves(physics):
+        original = by_path[(fc.data_path, fc.array_index)]
+        outside = max(outside, *(abs(fc.evaluate(f) - original.evaluate(f)) for f in (1, 10, 19, 62, 90)))
+        inside = max(inside, *(abs(fc.evaluate(f) - original.evaluate(f)) for f in range(25, 56)))
+    assert outside < 1e-5 < inside  # frames outside the range are the source's
+    cached = RESULTS[physics.name]
+    loaded = int(np.argmax(np.linalg.norm(cached.forces, axis=2).sum(axis=1)))
+    pushing = int((np.linalg.norm(cached.forces[loaded], axis=1) > 1e-9).sum())
+    assert cached.first_frame == 20 and pushing > 0
+    assert frame_lines(cached, 20 + loaded, 1.0)["forces"].shape == (6 * pushing, 3)  # shaft + head
+
+    assert bpy.ops.footcontact.switch_action() == {"FINISHED"}
+    assert track.mute and anim.action == source
+    assert bpy.ops.footcontact.switch_action() == {"FINISHED"}
+    assert not track.mute and anim.action is None
+
+
+def _one_line_error(match: str) -> None:
+    with pytest.raises(RuntimeError, match=match) as err:
+        bpy.ops.footcontact.clean()
+    message = str(err.value).strip()
+    assert message.startswith("Error:") and "\n" not in message and "Traceback" not in message
+
+
+def test_bad_input_is_one_error_line_and_changes_nothing(walk):
+    scene = bpy.context.scene
+    settings = scene.foot_contact
+    settings.range_mode, settings.frame_start, settings.frame_end = "CUSTOM", 500, 600
+    before = data_state()
+    _one_line_error("outside the clip")
+    assert data_state() == before
+
+    settings.range_mode = "ACTION"
+    bpy.context.view_layer.objects.active = None
+    _one_line_error("expected an armature, got nothing")
+
+    mesh = bpy.data.objects.new("Box", bpy.data.meshes.new("Box"))
+    scene.collection.objects.link(mesh)
+    bpy.context.view_layer.objects.active = mesh
+    before = data_state()
+    _one_line_error("a mesh object")
+
+    bare = build_armature(walk_skeleton(), "Unanimated")
+    before = data_state()
+    _one_line_error("has no active action")
+    assert data_state() == before
+
+    rest = np.repeat(np.eye(4)[None], 3, axis=0)
+    rest[1:, 1, 3] = (1.0, 2.0)
+    chain = Skeleton(["a", "b", "c"], [-1, 0, 1], rest, [1.0, 1.0, 1.0])
+    rotations = np.zeros((10, 3, 4))
+    rotations[..., 0] = 1.0
+    obj = build_armature(chain, "Chain")
+    write_action(obj, Motion(chain, np.zeros((10, 3, 3)), rotations, np.ones((10, 3, 3)), 30.0), "wiggle")
+    before = data_state()
+    _one_line_error("missing role")
+    assert data_state() == before
+    assert bare.animation_data is None
