@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from ..core.presets import PRESETS_DIR, PresetError
+from ..core.presets import PRESETS_DIR, PresetError, preset_path
 from . import dependencies
 
 if TYPE_CHECKING:  # the core's solvers load only where needed: see `worker`
@@ -129,7 +129,7 @@ def run_batch(
 
 def character_preset(name: str) -> dict:
     """The character preset `name` (presets/character/<name>.toml) or at path `name` (*.toml), checked."""
-    path = Path(name) if name.endswith(".toml") else PRESETS_DIR / "character" / f"{name}.toml"
+    path = preset_path("character", name)
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in (PRESETS_DIR / "character").glob("*.toml")))
         raise PresetError(f"no character preset {name!r} (presets: {known}; or give a .toml file)")

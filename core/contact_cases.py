@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from .cones import HALF_SPACE_DEG, pivot_location, velocity_cone_normals
-from .presets import PRESETS_DIR, Field, PresetError, load_preset
+from .presets import Field, PresetError, load_preset, preset_path
 
 POINT_KINDS = ("contact", "toe", "heel", "boundary")
 
@@ -97,9 +97,7 @@ class ContactCase:
 
 def load_case(name_or_path: str | Path = "case1") -> ContactCase:
     """Load presets/cases/<name>.toml (or a path to a TOML file) and check it against the schema."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PRESETS_DIR / "cases" / f"{name_or_path}.toml"
+    path = preset_path("cases", name_or_path)
     d = load_preset(path, CASE_SCHEMA)
     fr, pv, bd, pt, lb = (
         d[k] for k in ("friction", "pivot_cones", "boundary_cones", "point_cones", "lower_bound")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .presets import PRESETS_DIR, Field, PresetError, load_preset
+from .presets import Field, PresetError, load_preset, preset_path
 
 SCHEDULE_SCHEMA = {
     "height": {"on": Field(float, low=0.0, high=1.0), "off": Field(float, low=0.0, high=1.0)},
@@ -41,9 +41,7 @@ class ScheduleThresholds:
 
 def load_thresholds(name_or_path: str | Path = "default") -> ScheduleThresholds:
     """Load presets/contacts/<name>.toml (or a TOML path); the "off" thresholds must be looser."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PRESETS_DIR / "contacts" / f"{name_or_path}.toml"
+    path = preset_path("contacts", name_or_path)
     d = load_preset(path, SCHEDULE_SCHEMA)
     h, s, span = d["height"], d["speed"], d["span"]
     if h["off"] < h["on"] or s["off"] < s["on"]:

@@ -35,6 +35,12 @@ class Field:
     default: Any = None
 
 
+def preset_path(kind: str, name_or_path: str | Path) -> Path:
+    """presets/<kind>/<name>.toml for a preset name, or the given path when it names a .toml file."""
+    path = Path(name_or_path)
+    return path if path.suffix == ".toml" else PRESETS_DIR / kind / f"{name_or_path}.toml"
+
+
 def load_preset(path: str | Path, schema: dict[str, Any]) -> dict[str, Any]:
     """Read a TOML file and check it against `schema`; returns the values with defaults filled in."""
     path = Path(path)

@@ -18,7 +18,7 @@ import pinocchio as pin
 from .character import Character
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
 from .integrate import semi_implicit_euler
-from .presets import PRESETS_DIR, Field, load_preset
+from .presets import Field, load_preset, preset_path
 from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
 
@@ -36,9 +36,7 @@ SIMULATION_SCHEMA = {
 
 def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
     """presets/simulation/<name>.toml (or a TOML path), checked."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PRESETS_DIR / "simulation" / f"{name_or_path}.toml"
+    path = preset_path("simulation", name_or_path)
     return load_preset(path, SIMULATION_SCHEMA)
 
 

@@ -31,7 +31,7 @@ from scipy.linalg import lapack
 from .contact_cases import ContactLayout
 from .contact_constraints import FootContacts, ForceLimits
 from .point_kinematics import PointKinematics, support_columns
-from .presets import PRESETS_DIR, Field, load_preset
+from .presets import Field, load_preset, preset_path
 from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
@@ -93,9 +93,7 @@ class QPSettings:
 
 def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
     """Load presets/qp/<name>.toml (or a TOML path) and check it against the schema."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PRESETS_DIR / "qp" / f"{name_or_path}.toml"
+    path = preset_path("qp", name_or_path)
     d = load_preset(path, QP_SCHEMA)
     tr, ee, fo = d["tracking"], d["end_effectors"], d["forces"]
     return QPSettings(

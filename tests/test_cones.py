@@ -11,7 +11,7 @@ from foot_contact_physics.core.cones import (
     velocity_cone_normals,
 )
 from foot_contact_physics.core.contact_cases import ContactPoint, build_layout, load_case
-from foot_contact_physics.core.presets import PresetError
+from foot_contact_physics.core.presets import PresetError, preset_path
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -118,7 +118,7 @@ def test_pivot_sits_at_the_centroid_of_nearby_boundary_points():
 
 def test_case_schema_names_the_wrong_key(tmp_path):
     bad = tmp_path / "bad.toml"
-    text = (load_case.__globals__["PRESETS_DIR"] / "cases" / "case1.toml").read_text()
+    text = preset_path("cases", "case1").read_text()
     bad.write_text(text.replace("opening_deg = 40.0", "opening_degs = 40.0"))
     with pytest.raises(PresetError, match="opening_degs"):
         load_case(bad)
