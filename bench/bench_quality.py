@@ -1,8 +1,10 @@
 """Quality metrics of every shared clip, ours next to the outside judge's, as markdown tables.
 
     uv run --no-sync python bench/bench_quality.py [--clips DIR] [--judge PATH]
+    uv run --no-sync python bench/bench_quality.py --cleaned [--cases case1 case2 ...] [--out DIR]
+        [--only-clips NAME ...]
 
-Per clip (source only for now), columns:
+Without --cleaned, per source clip, columns:
 - ours: `core.metrics.motion_metrics` on the reference q_ref with its contact schedule (foot-plate
   points, the character's ground, exact rigid-body ZMP from the reference's derivatives);
 - compat q_ref: its judge-compatible variant on the same q_ref (foot and toe bones' heads and tails
@@ -11,6 +13,13 @@ Per clip (source only for now), columns:
   the mocap onto the model's joints (hinge ankles and toes);
 - judge: `evaluate.py SOURCE` run as a subprocess (the project does not import it).
 `compat raw / judge` is the agreement asserted in tests/test_metrics.py.
+
+With --cleaned, every clip is cleaned for each case by the core pipeline and written as BVH in the
+source's layout (`addon/bvh_export.export_bvh`, as `footcontact clean` does); the judge measures the
+source and each cleaned file (its ground and "low" frames are the source's). One table per case:
+"source -> cleaned" per judge metric, and the simulation's re-syncs (frames reset to the reference).
+`--only-clips` limits a case to clips whose names contain one of the words (e.g. "turn"); `--plots
+DIR` also writes each clean's report figures (`CleanResult.write_plots`) to DIR/<clip>/<case>_*.png.
 """
 
 from __future__ import annotations
@@ -21,26 +30,30 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from foot_contact_physics.addon.action_io import read_motion
+from foot_contact_physics.addon.bvh_export import export_bvh, source_channel_layout
+from foot_contact_physics.addon.inspect_command import mesh_inertias
 from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.character import bone_frames
 from foot_contact_physics.core.inspection import inspect_motion
 from foot_contact_physics.core.metrics import mocap_metrics, motion_metrics
+from foot_contact_physics.core.pipeline import CleanSettings, clean_motion
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 SHARED_ROWS = ("skate_mm", "penetrate_mm", "float_mm", "zmp_out_pct", "pull_pct", "fric_pct")
 OURS_ONLY = ("ghost_median_pct", "ghost_p95_pct", "jitter_m_s3", "support_frames")
+CLEANED_ROWS = ("skate_mm", "penetrate_mm", "float_mm", "zmp_out_pct", "fric_pct")
 
 
-def run_judge(judge: Path, clip: Path) -> dict:
-    """The judge's JSON line for the source clip alone."""
-    out = subprocess.run(
-        [sys.executable, str(judge), str(clip)], capture_output=True, text=True, check=True, timeout=300
-    )
+def run_judge(judge: Path, clip: Path, cleaned: Path | None = None) -> dict:
+    """The judge's JSON line for the source clip alone, or for `cleaned` against it."""
+    command = [sys.executable, str(judge), str(clip), *([str(cleaned)] if cleaned else [])]
+    out = subprocess.run(command, capture_output=True, text=True, check=True, timeout=300)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -74,14 +87,97 @@ def clip_table(name: str, ours: dict, raw: dict, judge: dict, seconds: float) ->
     return "\n".join(lines)
 
 
+def clean_cases(
+    clip: Path, cases: list[str], out_dir: Path, plots: Path | None = None
+) -> dict[str, tuple[Path, int, float]]:
+    """Per case: the cleaned BVH written into `out_dir`, its re-synced frames and the wall seconds
+    (clean and export). With `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png."""
+    obj = load_armature(clip)
+    motion = read_motion(obj)
+    motion.name = clip.stem
+    modes = {bone.name: bone.rotation_mode for bone in obj.pose.bones}
+    inertias = mesh_inertias(obj)
+    done = {}
+    for case in cases:
+        start = time.perf_counter()
+        result = clean_motion(motion, CleanSettings(case=case), segment_inertias=inertias)
+        path = out_dir / f"{clip.stem}.{case}.bvh"
+        export_bvh(result.motion, modes, path, source_channel_layout(clip))
+        done[case] = (path, len(result.simulation.resynced), time.perf_counter() - start)
+        if plots is not None:
+            _write_plots(result, plots / clip.stem, case, f"{clip.stem} ({case})")
+    return done
+
+
+def _write_plots(result, out_dir: Path, case: str, title: str) -> None:
+    for path in result.write_plots(out_dir / ".figures", title=title):
+        path.replace(out_dir / f"{case}_{path.name}")
+    (out_dir / ".figures").rmdir()
+
+
+def case_table(case: str, rows: list[tuple[str, dict, dict, int, float]]) -> str:
+    """rows: (clip, judge on source, judge on cleaned, re-syncs, seconds)."""
+    head = " | ".join((*CLEANED_ROWS, "rms_local_mm"))
+    lines = [
+        f"### {case}: judge on source -> cleaned",
+        "",
+        f"| clip | frames | {head} | re-syncs | clean s |",
+        "|---|" + "---:|" * (len(CLEANED_ROWS) + 4),
+    ]
+    for name, source, cleaned, resyncs, seconds in rows:
+        cells = [f"{source[k]:.2f} -> {cleaned[k]:.2f}" for k in CLEANED_ROWS]
+        cells.append(f"{cleaned['rms_local_mm']:.1f}")
+        lines.append(f"| {name} | {source['frames']} | {' | '.join(cells)} | {resyncs} | {seconds:.1f} |")
+    return "\n".join(lines)
+
+
+def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
+    out_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_quality_"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
+    print(f"python {platform.python_version()}; cleaned BVH files in {out_dir}")
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    cases = {clip.name: [c for c in args.cases if _selected(clip, c, args)] for clip in clips}
+    with ThreadPoolExecutor(max_workers=max(1, (os.cpu_count() or 1) - 1)) as pool:
+        sources = {clip.name: pool.submit(run_judge, args.judge, clip) for clip in clips}
+        judged = {}
+        for clip in clips:
+            cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots)
+            for case, (path, resyncs, seconds) in cleaned.items():
+                judged[clip.name, case] = (pool.submit(run_judge, args.judge, clip, path), resyncs, seconds)
+        for case in args.cases:
+            rows = []
+            for clip in clips:
+                if (clip.name, case) in judged:
+                    future, resyncs, seconds = judged[clip.name, case]
+                    rows.append((clip.stem, sources[clip.name].result(), future.result(), resyncs, seconds))
+            print(case_table(case, rows), end="\n\n")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+def _selected(clip: Path, case: str, args: argparse.Namespace) -> bool:
+    """Case 1 on every clip; the other cases on the clips `--only-clips` names (all without it)."""
+    if case == args.cases[0] or not args.only_clips:
+        return True
+    return any(word in clip.stem for word in args.only_clips)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", type=Path, default=SHARED / "mocap")
     parser.add_argument("--judge", type=Path, default=SHARED / "tools" / "evaluate.py")
+    parser.add_argument("--cleaned", action="store_true", help="clean every clip and judge the result")
+    parser.add_argument("--cases", nargs="+", default=["case1", "case2", "case3", "case4"])
+    parser.add_argument("--only-clips", nargs="*", default=[], help="clips for the cases after the first")
+    parser.add_argument("--out", type=Path, help="where the cleaned BVH files go (default: a temp dir)")
+    parser.add_argument("--plots", type=Path, help="with --cleaned: write each clean's report figures here")
     args = parser.parse_args()
     clips = sorted(args.clips.glob("*.bvh"))
     if not clips:
         sys.exit(f"no BVH clips in {args.clips}")
+    if args.cleaned:
+        main_cleaned(args, clips)
+        return
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         judged = {clip.name: pool.submit(run_judge, args.judge, clip) for clip in clips}
         measured = {clip.name: measure(clip) for clip in clips}
