@@ -29,6 +29,9 @@ class SolverSettings:
     check_termination: int = 5  # iterations between convergence checks (warm starts converge fast)
     rho: float = 0.1
     adaptive_rho: bool = True
+    # Iterations between rho updates. OSQP's default (0) times the setup to choose, which makes the
+    # iterates, and so the simulation, depend on the machine's load: a fixed count keeps runs identical.
+    adaptive_rho_interval: int = 25
     scaling: int = 3  # Ruiz equilibration passes, redone at every matrix update (10: ~30 us more)
 
 
@@ -90,6 +93,7 @@ class QPSolver:
             check_termination=s.check_termination,
             rho=s.rho,
             adaptive_rho=s.adaptive_rho,
+            adaptive_rho_interval=s.adaptive_rho_interval,
             scaling=s.scaling,
             warm_starting=True,
             verbose=False,

@@ -64,6 +64,7 @@ QP_SCHEMA = {
         "check_termination": Field(int, low=1),
         "rho": Field(float, low=1e-9),
         "adaptive_rho": Field(bool),
+        "adaptive_rho_interval": Field(int, low=1),
         "scaling": Field(int, low=0, high=100),
         "margin": Field(float, low=0.0),
     },
