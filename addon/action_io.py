@@ -9,6 +9,7 @@ cross as unit quaternions (w, x, y, z) whatever the bone's rotation mode.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Sequence
 
 import bpy
@@ -39,6 +40,33 @@ def assigned_fcurves(obj: bpy.types.Object) -> Sequence[bpy.types.FCurve]:
 
     channelbag = anim_utils.action_get_channelbag_for_slot(action, anim_data.action_slot)
     return channelbag.fcurves if channelbag else ()
+
+
+def action_fcurves(action: bpy.types.Action) -> list[bpy.types.FCurve]:
+    """Every F-curve of `action`: of every slot, layer and strip when slotted."""
+    if action_api() == "legacy":
+        return list(action.fcurves)
+    return [
+        fc
+        for layer in action.layers
+        for strip in layer.strips
+        for bag in strip.channelbags
+        for fc in bag.fcurves
+    ]
+
+
+def keys_digest(action: bpy.types.Action) -> str:
+    """SHA-256 of every key of `action` (frames, values, handles, interpolation): equal digests mean
+    the keys are unchanged, which is how the tools prove an original action was left alone."""
+    digest = hashlib.sha256()
+    for fc in sorted(action_fcurves(action), key=lambda fc: (fc.data_path, fc.array_index)):
+        digest.update(f"{fc.data_path}[{fc.array_index}]".encode())
+        points = fc.keyframe_points
+        for prop, width in (("co", 2), ("handle_left", 2), ("handle_right", 2), ("interpolation", 1)):
+            values = np.empty(width * len(points), dtype=np.float32 if width == 2 else np.int32)
+            points.foreach_get(prop, values)
+            digest.update(values.tobytes())
+    return digest.hexdigest()
 
 
 def read_motion(

@@ -6,7 +6,6 @@ with what it evaluates for the action written from the arrays read out of it.
 
 from __future__ import annotations
 
-import hashlib
 import re
 from pathlib import Path
 
@@ -55,34 +54,6 @@ def world_heads_tails(obj: bpy.types.Object, skeleton: Skeleton, frames) -> np.n
     return np.stack([heads, tails], axis=-2)
 
 
-def all_fcurves(action: bpy.types.Action) -> list:
-    if action_io.action_api() == "legacy":
-        return list(action.fcurves)
-    return [
-        fc
-        for layer in action.layers
-        for strip in layer.strips
-        for bag in strip.channelbags
-        for fc in bag.fcurves
-    ]
-
-
-def key_hash(action: bpy.types.Action) -> str:
-    """Digest of every key of every F-curve: frames, values, handles and interpolation."""
-    digest = hashlib.sha256()
-    for fc in all_fcurves(action):
-        points = fc.keyframe_points
-        digest.update(f"{fc.data_path}[{fc.array_index}] {len(points)}".encode())
-        for prop in ("co", "handle_left", "handle_right"):
-            values = np.empty(2 * len(points), dtype=np.float32)
-            points.foreach_get(prop, values)
-            digest.update(values.tobytes())
-        interpolation = np.empty(len(points), dtype=np.int32)
-        points.foreach_get("interpolation", interpolation)
-        digest.update(interpolation.tobytes())
-    return digest.hexdigest()
-
-
 def bvh_header(path: Path) -> tuple[int, float]:
     """(frame count, frame time [s]) from a BVH file's MOTION header."""
     text = path.read_text()
@@ -103,7 +74,7 @@ def test_clip_round_trip_and_core_fk_reproduce_every_bone_at_every_frame(clip, m
     path = mocap_dir / clip
     obj = import_bvh(path)
     original = obj.animation_data.action
-    original_keys = key_hash(original)
+    original_keys = action_io.keys_digest(original)
     motion = read_motion(obj)
     n_frames, frame_time = bvh_header(path)
     assert motion.n_frames == n_frames
@@ -121,7 +92,7 @@ def test_clip_round_trip_and_core_fk_reproduce_every_bone_at_every_frame(clip, m
     assert error[..., 1].max() < tolerance, f"tails off by {error[..., 1].max()} units"
 
     assert original.use_fake_user and bpy.data.actions.get(original.name) == original
-    assert key_hash(original) == original_keys
+    assert action_io.keys_digest(original) == original_keys
 
 
 def random_skeleton(rng: np.random.Generator, n_bones: int = 9) -> Skeleton:
@@ -188,7 +159,7 @@ def test_generated_armature_round_trip_is_exact(rotation_mode, empty_scene):
     connect_last_bone(obj)
     key_sparse_action(obj, rng)
     original = obj.animation_data.action
-    original_keys = key_hash(original)
+    original_keys = action_io.keys_digest(original)
 
     frames = range(-3, 35)  # past the keys on both sides: extrapolation is read too
     motion = read_motion(obj, frame_range=(frames[0], frames[-1]))
@@ -200,7 +171,7 @@ def test_generated_armature_round_trip_is_exact(rotation_mode, empty_scene):
     assert np.abs(part.pose_matrices() - reference[8:13]).max() < 1e-4
     write_action(obj, motion, "generated.roundtrip")
     assert np.abs(evaluated_pose(obj, names, frames) - reference).max() < 1e-4
-    assert key_hash(original) == original_keys
+    assert action_io.keys_digest(original) == original_keys
 
 
 def test_built_armature_reproduces_the_skeleton(empty_scene):

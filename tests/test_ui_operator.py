@@ -6,7 +6,6 @@ turn (skipped when /work/shared/mocap is absent), imported with Blender's own im
 
 from __future__ import annotations
 
-import hashlib
 import time
 from types import SimpleNamespace
 
@@ -16,7 +15,12 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import foot_contact_physics  # noqa: E402
-from foot_contact_physics.addon.action_io import action_api, write_action  # noqa: E402
+from foot_contact_physics.addon.action_io import (  # noqa: E402
+    action_api,
+    action_fcurves,
+    keys_digest,
+    write_action,
+)
 from foot_contact_physics.addon.armature_build import build_armature  # noqa: E402
 from foot_contact_physics.addon.contact_strip import (  # noqa: E402
     OVERRIDES_KEY,
@@ -65,31 +69,6 @@ def bandai(empty_scene, mocap_dir) -> bpy.types.Object:
     return bpy.context.active_object
 
 
-def action_fcurves(action: bpy.types.Action) -> list[bpy.types.FCurve]:
-    if action_api() == "legacy":
-        return list(action.fcurves)
-    return [
-        fc
-        for layer in action.layers
-        for strip in layer.strips
-        for bag in strip.channelbags
-        for fc in bag.fcurves
-    ]
-
-
-def keys_hash(action: bpy.types.Action) -> str:
-    """Digest of every key (frame, value, handles, interpolation) of every F-curve of `action`."""
-    digest = hashlib.sha256()
-    for fc in sorted(action_fcurves(action), key=lambda fc: (fc.data_path, fc.array_index)):
-        digest.update(f"{fc.data_path}[{fc.array_index}]".encode())
-        points = fc.keyframe_points
-        for prop, width in (("co", 2), ("handle_left", 2), ("handle_right", 2), ("interpolation", 1)):
-            values = np.empty(width * len(points), dtype=np.float32 if width == 2 else np.int32)
-            points.foreach_get(prop, values)
-            digest.update(values.tobytes())
-    return digest.hexdigest()
-
-
 def key_frames(fc: bpy.types.FCurve) -> np.ndarray:
     co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
     fc.keyframe_points.foreach_get("co", co)
@@ -102,7 +81,7 @@ def data_state() -> dict:
         "actions": sorted(a.name for a in bpy.data.actions),
         "objects": sorted(o.name for o in bpy.data.objects),
         "props": {a.name: sorted(a.keys()) for a in bpy.data.actions},
-        "hashes": {a.name: keys_hash(a) for a in bpy.data.actions},
+        "hashes": {a.name: keys_digest(a) for a in bpy.data.actions},
         "active": {
             o.name: (o.animation_data.action.name if o.animation_data and o.animation_data.action else None)
             for o in bpy.data.objects
@@ -113,7 +92,7 @@ def data_state() -> dict:
 
 def test_clean_bakes_a_new_action_on_the_shared_clip(bandai, capfd):
     source = bandai.animation_data.action
-    source_name, before = source.name, keys_hash(source)
+    source_name, before = source.name, keys_digest(source)
     started = time.perf_counter()
     assert bpy.ops.footcontact.clean() == {"FINISHED"}
     seconds = time.perf_counter() - started
@@ -122,7 +101,7 @@ def test_clean_bakes_a_new_action_on_the_shared_clip(bandai, capfd):
     assert physics.name == f"{source_name}.physics"
     assert physics[SOURCE_KEY] == bpy.data.actions[source_name]
     original = bpy.data.actions[source_name]
-    assert original.use_fake_user and keys_hash(original) == before
+    assert original.use_fake_user and keys_digest(original) == before
     if action_api() == "slotted":
         assert bandai.animation_data.action_slot is not None
 
