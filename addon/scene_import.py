@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import bpy
@@ -22,7 +28,8 @@ def load_armature(path: str | Path, armature: str | None = None) -> bpy.types.Ob
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
     try:
-        result = _import(path, suffix)
+        with _native_output_silenced():
+            result = _import(path, suffix)
     except RuntimeError as err:  # the importers report errors by raising from the operator
         lines = [ln.strip() for ln in str(err).splitlines() if ln.strip() and not ln.startswith("Location:")]
         reason = lines[-1] if lines else "unreadable"
@@ -51,3 +58,29 @@ def _import(path: Path, suffix: str) -> set[str]:
             filepath=str(path), rotate_mode="NATIVE", update_scene_fps=True, update_scene_duration=True
         )
     return bpy.ops.import_scene.fbx(filepath=str(path), use_anim=True)
+
+
+@contextlib.contextmanager
+def _native_output_silenced() -> Iterator[None]:
+    """Silence what the importers print (progress, and on a bad file Blender's own traceback, which
+    the caller turns into one line) at the file-descriptor level, where Blender's C code writes too."""
+    _flush_all()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 1)
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield
+        finally:
+            _flush_all()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+
+
+def _flush_all() -> None:
+    """Flush Python's streams and C's stdio buffers (Blender prints through both)."""
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    ctypes.CDLL(None).fflush(None)

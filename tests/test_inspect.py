@@ -1,6 +1,8 @@
 """`footcontact inspect` on every shared clip: the character, its feet, the frame-rate check, ghost force."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pinocchio as pin
@@ -66,9 +68,16 @@ def test_bandai_read_at_120_fps_is_warned(clip, capsys):
     assert warning is not None and "frame rate may be wrong" in warning
 
 
-def test_a_file_that_is_not_a_character_is_reported_not_raised(tmp_path, capsys):
+def test_a_file_that_is_not_a_character_is_reported_not_raised(tmp_path):
     bad = tmp_path / "broken.bvh"
     bad.write_text("HIERARCHY\nROOT Hips\n{\n")
-    assert main(["inspect", str(bad)]) == 1
-    out = capsys.readouterr().out
-    assert "broken.bvh: cannot inspect:" in out
+    # a real process: what Blender's importer prints reaches the user's terminal at the fd level
+    run = subprocess.run(
+        [sys.executable, "-m", "foot_contact_physics.addon.cli", "inspect", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 1
+    assert "broken.bvh: cannot inspect:" in run.stdout
+    assert "Traceback" not in run.stdout + run.stderr
