@@ -10,7 +10,6 @@ Bandai turn with Blender's own importer. This file is also that subprocess's scr
 from __future__ import annotations
 
 import functools
-import hashlib
 import importlib
 import json
 import os
@@ -105,26 +104,12 @@ if __name__ != "__main__":
 
 
 def _fcurves(action) -> list:
-    if hasattr(action, "layers"):  # Blender 4.4+: slotted actions
-        return [
-            fc for layer in action.layers for s in layer.strips for bag in s.channelbags for fc in bag.fcurves
-        ]
-    return list(action.fcurves)
+    return importlib.import_module(f"{ADDON}.addon.action_io").action_fcurves(action)
 
 
 def _keys_hash(action) -> str:
-    """Digest of every key (frame, value, handles, interpolation) of every F-curve of `action`."""
-    import numpy as np
-
-    digest = hashlib.sha256()
-    for fc in sorted(_fcurves(action), key=lambda fc: (fc.data_path, fc.array_index)):
-        digest.update(f"{fc.data_path}[{fc.array_index}]".encode())
-        points = fc.keyframe_points
-        for prop, width in (("co", 2), ("handle_left", 2), ("handle_right", 2), ("interpolation", 1)):
-            values = np.empty(width * len(points), dtype=np.float32 if width == 2 else np.int32)
-            points.foreach_get(prop, values)
-            digest.update(values.tobytes())
-    return digest.hexdigest()
+    """The installed extension's own digest of every key of `action`."""
+    return importlib.import_module(f"{ADDON}.addon.action_io").keys_digest(action)
 
 
 def _data_state() -> dict:
