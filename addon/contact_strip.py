@@ -25,6 +25,13 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
+# The feet a contact edit applies to (enum items shared with the panel's foot selector).
+FOOT_ITEMS = (
+    ("LEFT", "Left", "The left foot"),
+    ("RIGHT", "Right", "The right foot"),
+    ("BOTH", "Both", "Both feet"),
+)
+
 OVERRIDES_KEY = "foot_contact_overrides"
 SCHEDULE_KEY = "foot_contact_schedule"
 SOURCE_KEY = "foot_contact_source"
@@ -234,11 +241,7 @@ class SetContact(bpy.types.Operator):
     foot: bpy.props.EnumProperty(
         name="Foot",
         description="Which foot",
-        items=(
-            ("LEFT", "Left", "The left foot"),
-            ("RIGHT", "Right", "The right foot"),
-            ("BOTH", "Both", "Both feet"),
-        ),
+        items=FOOT_ITEMS,
         default="BOTH",
     )
     span: bpy.props.EnumProperty(

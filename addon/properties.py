@@ -14,7 +14,7 @@ from ..core.contact_cases import load_case
 from ..core.presets import PRESETS_DIR
 from ..core.rig import ROLE_KEYS
 from ..core.simulate import load_simulation_settings
-from .contact_strip import source_action, tag_redraw
+from .contact_strip import FOOT_ITEMS, source_action, tag_redraw
 
 
 def _case_items() -> list[tuple[str, str, str]]:
@@ -186,11 +186,7 @@ class FootContactSettings(bpy.types.PropertyGroup):
     contact_foot: EnumProperty(
         name="Foot",
         description="Which foot the contact buttons edit",
-        items=(
-            ("LEFT", "Left", "The left foot"),
-            ("RIGHT", "Right", "The right foot"),
-            ("BOTH", "Both", "Both feet"),
-        ),
+        items=FOOT_ITEMS,
         default="BOTH",
     )
     show_contact_strip: BoolProperty(
