@@ -18,6 +18,7 @@ from .contact_cases import load_case
 from .contact_schedule import ContactSchedule, detect_contacts
 from .ghost_force import GhostForce, ghost_force
 from .motion import Motion
+from .point_kinematics import point_tracks
 from .reference import Reference, build_reference
 from .rig import RigMap, detect_rig
 
@@ -104,10 +105,5 @@ def foot_points(character: Character) -> tuple[list[int], list[str], list[str]]:
 
 def frame_trajectories(model: pin.Model, q: np.ndarray, frames: list[int]) -> np.ndarray:
     """(F, P, 3) world positions [m] of Pinocchio `frames` along the configurations q (F, nq)."""
-    data = model.createData()
-    out = np.empty((q.shape[0], len(frames), 3))
-    for f in range(q.shape[0]):
-        pin.framesForwardKinematics(model, data, q[f])
-        for p, frame in enumerate(frames):
-            out[f, p] = data.oMf[frame].translation
-    return out
+    joints = [model.frames[frame].parentJoint for frame in frames]
+    return point_tracks(model, q, joints, [model.frames[frame].placement.translation for frame in frames])

@@ -18,6 +18,19 @@ import numpy as np
 import pinocchio as pin
 
 
+def point_tracks(model: pin.Model, q: np.ndarray, joints, local) -> np.ndarray:
+    """(F, P, 3) world positions [m] along configurations q (F, nq) of points at offsets `local`
+    (P, 3) [m] in the frames of Pinocchio joints `joints` (P,)."""
+    data = model.createData()
+    local = np.asarray(local, dtype=float).reshape(-1, 3)
+    out = np.empty((q.shape[0], len(local), 3))
+    for f in range(q.shape[0]):
+        pin.forwardKinematics(model, data, q[f])
+        for p, (joint, offset) in enumerate(zip(joints, local, strict=True)):
+            out[f, p] = data.oMi[int(joint)].act(offset)
+    return out
+
+
 def support_columns(model: pin.Model, joint: int) -> np.ndarray:
     """Velocity indices of the joints from the root to `joint` (the nonzero Jacobian columns)."""
     cols = [

@@ -18,6 +18,7 @@ import pinocchio as pin
 from .character import Character
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
 from .integrate import semi_implicit_euler
+from .point_kinematics import point_tracks
 from .presets import Field, load_preset, preset_path
 from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
@@ -67,14 +68,8 @@ def contact_points(character: Character) -> list[ContactPoint]:
 
 
 def point_trajectories(model: pin.Model, q: np.ndarray, points: tuple[ContactPoint, ...]) -> np.ndarray:
-    """(F, P, 3) world positions [m] of body points along configurations q (F, nq)."""
-    data = model.createData()
-    out = np.empty((q.shape[0], len(points), 3))
-    for f in range(q.shape[0]):
-        pin.forwardKinematics(model, data, q[f])
-        for p, point in enumerate(points):
-            out[f, p] = data.oMi[point.joint].act(point.local)
-    return out
+    """(F, P, 3) world positions [m] of contact points along configurations q (F, nq)."""
+    return point_tracks(model, q, [p.joint for p in points], [p.local for p in points])
 
 
 @dataclass
