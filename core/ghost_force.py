@@ -20,6 +20,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import nnls
 
+from .cones import friction_pyramid
+
 G = 9.81
 
 
@@ -40,12 +42,6 @@ class GhostForce:
         }
 
 
-def pyramid_generators(mu: float, sides: int) -> np.ndarray:
-    """(3, sides) unit-normal-force edges of a friction pyramid about +z (world), spanning atan(mu)."""
-    angles = 2 * np.pi * np.arange(sides) / sides
-    return np.vstack([mu * np.cos(angles), mu * np.sin(angles), np.ones(sides)])
-
-
 def ghost_force(
     model: pin.Model,
     q: np.ndarray,
@@ -63,7 +59,7 @@ def ghost_force(
     the length that turns moments into comparable forces in the fit.
     """
     data = model.createData()
-    cone = pyramid_generators(mu, sides)
+    cone = friction_pyramid(mu, sides)
     weight = float(sum(inertia.mass for inertia in model.inertias)) * G
     n = q.shape[0]
     force, moment = np.zeros(n), np.zeros(n)

@@ -4,7 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from foot_contact_physics.core.ghost_force import G, ghost_force, pyramid_generators
+from foot_contact_physics.core.cones import friction_pyramid
+from foot_contact_physics.core.ghost_force import G, ghost_force
 
 MASS = 70.0
 
@@ -57,5 +58,5 @@ def test_sliding_acceleration_ghost_is_distance_to_the_cone(ax):
 
 
 def test_pyramid_edges_lie_on_the_cone():
-    cone = pyramid_generators(0.6, 6)
+    cone = friction_pyramid(0.6, 6)
     assert np.allclose(np.hypot(cone[0], cone[1]) / cone[2], 0.6)
