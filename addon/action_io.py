@@ -21,6 +21,8 @@ EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 _INTERPOLATION = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items
 _LINEAR = _INTERPOLATION["LINEAR"].value
 _PLAIN = [_INTERPOLATION[name].value for name in ("CONSTANT", "LINEAR", "BEZIER")]
+# Blender keys are float32 and an infinite value is stored as the largest float32.
+_INFINITE_KEY = float(np.finfo(np.float32).max)
 
 
 def action_api() -> str:
@@ -292,8 +294,23 @@ def _channels(
     out = np.empty((len(frames), len(current)))
     for index, value in enumerate(current):
         fc = curves.get((path, index))
-        out[:, index] = value if fc is None else _sample(fc, frames)
+        out[:, index] = value if fc is None else _finite(fc, _sample(fc, frames), frames)
     return out
+
+
+def _finite(fc: bpy.types.FCurve, values: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """`values` of `fc` at `frames`; ValueError naming the bone, channel and first frame when the
+    curve reaches Blender's stored infinity (NaN is left to the core's input check)."""
+    bad = np.flatnonzero(np.abs(values) >= _INFINITE_KEY)
+    if bad.size:
+        bone, _, prop = fc.data_path.removeprefix('pose.bones["').rpartition('"].')
+        count = f"{bad.size} frame{'s' if bad.size > 1 else ''}"
+        raise ValueError(
+            f"bone '{bpy.utils.unescape_identifier(bone)}' has infinite keys ({prop} {fc.array_index}) from "
+            f"frame {int(frames[bad[0]])} ({count} in all): fix or delete those keys in the source "
+            "and export again"
+        )
+    return values
 
 
 def _sample(fc: bpy.types.FCurve, frames: np.ndarray) -> np.ndarray:

@@ -507,9 +507,11 @@ def _summary(r: dict) -> str:
             ("ZMP out", "zmp_out_pct", "%"),
         )
     )
+    notes = r.get("input", {}).get("notes", [])
     return (
         f"{r['frames']} frames, {r['case']}; {changes}; {len(r['resynced_frames'])} re-synced "
         f"({len(r['fall_frames'])} falls), {r['seconds']['total']:.1f} s"
+        + "".join(f"; note: {note}" for note in notes)
     )
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import bpy
 
+from ..core.input_checks import input_report
 from ..core.motion import Motion
 from ..core.pipeline import CleanSettings, clean_motion
 from .action_io import read_motion, write_action
@@ -33,7 +34,9 @@ def clean_file(
 ) -> dict:
     """Clean `source` into `output` (same kind of file, written in place: the caller picks a
     temporary name). Returns the core report with the case, the number of frames with contact
-    overrides and the total wall time [s]. `progress(fraction, stage)` as in `clean_motion`.
+    overrides, the total wall time [s] and `input` (`core.input_checks.input_report`: notes, frames
+    on the floor, which keep the source's keys, and flight frames). `progress(fraction, stage)` as
+    in `clean_motion`.
 
     A .blend is handled as the sidebar's operator would: the source action is cleaned even when an
     earlier physics result is active, with the contact overrides the animator stored on it, and
@@ -49,10 +52,12 @@ def clean_file(
     if overrides is not None:
         settings = dataclasses.replace(settings, contact_overrides=overrides)
     result = clean_motion(motion, settings, progress=progress, segment_inertias=mesh_inertias(obj))
+    checked = input_report(motion, result)
+    cleaned = result.motion  # the frames on the floor keep the source's keys (core.pipeline)
     if progress is not None:
         progress(1.0, "writing")
     suffix = Path(source).suffix.lower()
-    baked = _one_frame_early(result.motion) if suffix == ".fbx" else result.motion
+    baked = _one_frame_early(cleaned) if suffix == ".fbx" else cleaned
     physics = write_action(obj, baked, f"{original.name}.physics")
     physics[SOURCE_KEY], original[RESULT_KEY] = original, physics.name
     scene = bpy.context.scene
@@ -60,13 +65,13 @@ def clean_file(
         scene.render.fps, scene.render.fps_base = round(settings.fps), round(settings.fps) / settings.fps
     if suffix == ".bvh":
         modes = {bone.name: bone.rotation_mode for bone in obj.pose.bones}
-        export_bvh(result.motion, modes, output, source_channel_layout(source))
+        export_bvh(cleaned, modes, output, source_channel_layout(source))
     elif suffix == ".fbx":
         _export_fbx(baked, output)
     else:
         _save_blend(output)
     overridden = 0 if overrides is None else int(overrides.any(axis=1).sum())
-    report = {"case": settings.case, "overridden_frames": overridden, **result.report()}
+    report = {"case": settings.case, "overridden_frames": overridden, **result.report(), "input": checked}
     report["seconds"]["total"] = time.perf_counter() - started
     return report
 

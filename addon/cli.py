@@ -80,6 +80,11 @@ def _add_clean(sub, common: argparse.ArgumentParser) -> None:
         "--frames", type=_frame_range, metavar="A:B", help="frames to simulate, inclusive (default: all)"
     )
     clean.add_argument(
+        "--no-planner",
+        action="store_true",
+        help="pure tracking: no balance planner (footsteps stay where the mocap put them)",
+    )
+    clean.add_argument(
         "--jobs", type=_count, default=1, metavar="N", help="files cleaned at once (default 1)"
     )
     clean.add_argument("--json", type=Path, dest="report", metavar="REPORT", help="write a JSON report here")
@@ -122,6 +127,7 @@ def _clean(args: argparse.Namespace) -> int:
     from .batch import UsageError, character_preset, run_batch
 
     try:
+        _check_friction(args.mu)
         settings = CleanSettings(
             case=f"case{args.case}",
             total_mass=args.mass,
@@ -129,12 +135,23 @@ def _clean(args: argparse.Namespace) -> int:
             fps=args.fps,
             frames=args.frames,
             character=character_preset(args.preset),
+            planner=None if args.no_planner else "default",
         )
         return run_batch(
             args.paths, settings, args.output, args.out_dir, args.jobs, args.report, debug=args.debug
         )
     except (UsageError, PresetError) as err:
         args.usage_error(str(err))
+
+
+def _check_friction(mu: float | None) -> None:
+    """`--mu` within the contact cases' own bounds (presets/cases, `friction.mu`); else UsageError."""
+    from ..core.contact_cases import CASE_SCHEMA
+    from .batch import UsageError
+
+    high = CASE_SCHEMA["friction"]["mu"].high
+    if mu is not None and mu > high:
+        raise UsageError(f"--mu {mu:g} is out of range for a friction coefficient (0, {high:g}]")
 
 
 def _positive(text: str) -> float:

@@ -5,12 +5,19 @@ A clean reads the source action into arrays when it starts, simulates them in ch
 writes when the last frame is done: cancelling before that leaves the file exactly as it was,
 and the single write at the end is the operator's one undo step. In background mode there is no
 event loop; `execute` runs the same chunks back to back.
+
+Whatever goes wrong reaches the user as one line (`user_message`), never a traceback (Blender's
+`--debug` prints it to the console too), and leaves the file as it was: a bake that fails half-way
+is rolled back (`_rolled_back_on_error`).
 """
 
 from __future__ import annotations
 
+import sys
 import time
-from collections.abc import Mapping
+import traceback
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -18,6 +25,7 @@ import bpy
 import numpy as np
 
 from ..core.clip_stats import clip_stats
+from ..core.contact_schedule import spans
 from ..core.inspection import foot_points, frame_trajectories
 from ..core.motion import Motion
 from ..core.pipeline import FOOT_SIDES, Cleaner, CleanResult, CleanSettings
@@ -86,6 +94,8 @@ def start_job(context: bpy.types.Context) -> CleanJob:
         contact_overrides=overrides_for(source, motion.frame_start, motion.n_frames),
         blend_frames=settings.blend_frames,
         character={"sex": settings.sex.lower()},
+        simulation=settings.simulation_preset.strip() or "default",
+        planner="default" if settings.use_planner else None,
     )
     _check_writable(obj, motion)
     cleaner = Cleaner(motion, clean, segment_inertias=mesh_inertias(obj))
@@ -104,26 +114,33 @@ def frame_rate_warning(cleaner: Cleaner) -> str | None:
 
 def finish_job(context: bpy.types.Context, job: CleanJob) -> str:
     """Bake the finished job as the new action '<source>.physics' and return the report line.
-    Raises ValueError, having changed nothing, when the armature can no longer take it."""
+    Raises ValueError, having changed nothing, when the armature can no longer take it; any other
+    error while baking is rolled back before it propagates."""
     obj, source = bpy.data.objects.get(job.object_name), bpy.data.actions.get(job.source_name)
     if obj is None or source is None:
         raise ValueError("the armature or its action was removed while cleaning; nothing was written")
     result = job.cleaner.result()
     _check_writable(obj, result.motion)  # before the first change: a failure leaves nothing half-done
-    numbers = result.metrics()
-    store_analysis(source, job)
+    seconds = time.perf_counter() - job.started
+    summary = _summary(result, result.metrics(), job.cleaner.settings.case, seconds)
+    frames = result_frames(result)
+    name = f"{source.name}.physics"
     previous = bpy.data.actions.get(source.get(RESULT_KEY, ""))
-    assign_action(obj, source)
+    with _rolled_back_on_error(obj, source):
+        store_analysis(source, job)
+        assign_action(obj, source)
+        physics = write_action(obj, result.motion, name)  # '.001' while an earlier result holds the name
+        physics[SOURCE_KEY] = source
+        physics[REPORT_KEY] = summary
+        if job.use_nla:
+            _to_nla(obj, physics)
+    # Past the last step that can fail: drop the earlier result, give the new one its name.
     if previous is not None:
         _replace(obj, previous)
-    physics = write_action(obj, result.motion, f"{source.name}.physics")
-    physics[SOURCE_KEY] = source
+    physics.name = name
     source[RESULT_KEY] = physics.name
-    seconds = time.perf_counter() - job.started
-    physics[REPORT_KEY] = _summary(result, numbers, job.cleaner.settings.case, seconds)
-    RESULTS[physics.name] = result_frames(result)
-    if job.use_nla:
-        _to_nla(obj, physics)
+    _forget_removed_results()
+    RESULTS[physics.name] = frames
     if job.cleaner.settings.fps:
         render, fps = context.scene.render, job.cleaner.settings.fps
         render.fps, render.fps_base = round(fps), round(fps) / fps
@@ -149,13 +166,104 @@ def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
 
 
 def report_line(name: str, r: Mapping) -> str:
-    """One line with the key numbers of a stored report."""
+    """One line with the key numbers of a stored report, and the frames where the simulation
+    recovered: re-synced to the mocap (after a fall or a step the QP could not solve) or solved with
+    constraints relaxed."""
+    frames = {key: list(r.get(f"{key}_frames", ())) for key in ("resynced", "failed", "relaxed")}
+    recovered = [
+        f"{r['resynced']} re-synced{frame_list(frames['resynced'])} ({r['falls']} falls, "
+        f"{r.get('failed', 0)} failed solves{frame_list(frames['failed'])})"
+    ]
+    if r.get("relaxed", 0):
+        recovered.append(f"{r['relaxed']} relaxed{frame_list(frames['relaxed'])}")
     return (
-        f"'{name}': frames {r['first']}-{r['last']} in {r['seconds']:.1f} s, {r['resynced']} re-synced "
-        f"({r['falls']} falls); skate {r['skate_before']:.1f} -> {r['skate_after']:.1f} mm, penetration "
+        f"'{name}': frames {r['first']}-{r['last']} in {r['seconds']:.1f} s, {', '.join(recovered)}; skate "
+        f"{r['skate_before']:.1f} -> {r['skate_after']:.1f} mm, penetration "
         f"{r['penetrate_before']:.1f} -> {r['penetrate_after']:.1f} mm, ZMP out "
         f"{r['zmp_out_before']:.0f}% -> {r['zmp_out_after']:.0f}%"
     )
+
+
+def frame_list(frames: Sequence[int], most: int = 6) -> str:
+    """' at 3, 7-9, 12' for frame numbers (runs of consecutive frames as ranges, at most `most` of
+    them, then how many more frames); '' for none."""
+    if not len(frames):
+        return ""
+    first = min(frames)
+    mask = np.zeros(max(frames) - first + 1, dtype=bool)
+    mask[np.asarray(frames, dtype=int) - first] = True
+    runs = [(first + a, first + b - 1) for a, b in spans(mask)]  # inclusive frame numbers
+    shown = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:most]]
+    rest = sum(b - a + 1 for a, b in runs[most:])
+    return " at " + ", ".join(shown) + (f" and {rest} more" if rest else "")
+
+
+def user_message(err: Exception) -> str:
+    """The one line the user sees for `err`. A ValueError is a known problem with the input or the
+    settings, whose message already says what is wrong and what to do; anything else is a fault of
+    this add-on, named by its type (numpy's LinAlgError is a ValueError, yet says nothing to a user)."""
+    text = " ".join(str(err).split()) or "no message"
+    if isinstance(err, ValueError) and not isinstance(err, np.linalg.LinAlgError):
+        return text
+    return f"internal error ({type(err).__name__}: {text}); nothing was changed, please report it"
+
+
+def _failed(operator: bpy.types.Operator, err: Exception) -> set[str]:
+    """Report `err` as one error line; CANCELLED."""
+    _debug_traceback(err)
+    operator.report({"ERROR"}, user_message(err))
+    return {"CANCELLED"}
+
+
+def _debug_traceback(err: Exception) -> None:
+    """The traceback of `err` on stderr, only when Blender runs with --debug."""
+    if bpy.app.debug:
+        traceback.print_exception(err, file=sys.stderr)
+
+
+@contextmanager
+def _rolled_back_on_error(obj: bpy.types.Object, source: bpy.types.Action) -> Iterator[None]:
+    """Undo what the bake did when it raises: the actions and NLA tracks it made, the source's
+    custom properties and fake user, the action (and slot) the armature played."""
+    actions = {action.as_pointer() for action in bpy.data.actions}
+    props = {key: _plain_property(source[key]) for key in source.keys()}
+    fake_user = source.use_fake_user
+    anim = obj.animation_data
+    shown = (anim.action, anim.action_slot if action_api() == "slotted" else None) if anim else None
+    tracks = len(anim.nla_tracks) if anim else 0
+    try:
+        yield
+    except BaseException:
+        anim = obj.animation_data
+        if anim is not None:
+            while len(anim.nla_tracks) > tracks:
+                anim.nla_tracks.remove(anim.nla_tracks[-1])
+            anim.action = shown[0] if shown else None
+            if shown and shown[1] is not None:
+                anim.action_slot = shown[1]
+        for action in [a for a in bpy.data.actions if a.as_pointer() not in actions]:
+            bpy.data.actions.remove(action)
+        for key in [key for key in source.keys() if key not in props]:
+            del source[key]
+        for key, value in props.items():
+            source[key] = value
+        source.use_fake_user = fake_user
+        raise
+
+
+def _plain_property(value):
+    """An ID property as a plain Python value (groups and arrays copied), to put back later."""
+    for copy in ("to_dict", "to_list"):
+        if hasattr(value, copy):
+            return getattr(value, copy)()
+    return value
+
+
+def _forget_removed_results() -> None:
+    """Drop the overlay arrays of results whose action is gone (removed, or of another file), so a
+    session that cleans many clips keeps only what it can still show."""
+    for name in [name for name in RESULTS if name not in bpy.data.actions]:
+        del RESULTS[name]
 
 
 def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> dict:
@@ -173,6 +281,10 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         "falls": len(report["fall_frames"]),
         "failed": len(report["failed_frames"]),
         "relaxed": len(report["relaxed_frames"]),
+        "resynced_frames": report["resynced_frames"],
+        "fall_frames": report["fall_frames"],
+        "failed_frames": report["failed_frames"],
+        "relaxed_frames": sorted(int(f) for f in report["relaxed_frames"]),
         **{
             f"{key}_{when}": float(values[f"{key}_{unit}"])
             for key, unit in (("skate", "mm"), ("penetrate", "mm"), ("zmp_out", "pct"))
@@ -257,6 +369,7 @@ class CleanRun:
 
     def __init__(self, context: bpy.types.Context) -> None:
         self.job = start_job(context)
+        self.percent = 0
         wm = context.window_manager
         self.timer = wm.event_timer_add(TICK_SECONDS, window=context.window)
         wm.progress_begin(0, 100)
@@ -276,9 +389,10 @@ class CleanRun:
                 self.show_progress(context)
                 return {"RUNNING_MODAL"}, None
             message = finish_job(context, self.job)
-        except ValueError as err:
+        except Exception as err:
             self.end(context)
-            return {"CANCELLED"}, ("ERROR", str(err))
+            _debug_traceback(err)
+            return {"CANCELLED"}, ("ERROR", user_message(err))
         except BaseException:
             self.end(context)
             raise
@@ -286,8 +400,10 @@ class CleanRun:
         return {"FINISHED"}, ("INFO", message)
 
     def show_progress(self, context: bpy.types.Context) -> None:
+        """Show the simulated share [%] on the progress bar and in the status bar."""
         done, total = self.job.frames_done()
-        context.window_manager.progress_update(round(100 * done / total))
+        self.percent = round(100 * done / total)
+        context.window_manager.progress_update(self.percent)
         if context.workspace is not None:
             context.workspace.status_text_set(
                 f"Foot Contact: simulating frame {done} of {total} ({100 * done // total}%), Esc to cancel"
@@ -316,9 +432,8 @@ class CleanFootContact(bpy.types.Operator):
             return self.execute(context)
         try:
             self._run = CleanRun(context)
-        except ValueError as err:
-            self.report({"ERROR"}, str(err))
-            return {"CANCELLED"}
+        except Exception as err:
+            return _failed(self, err)
         if self._run.job.fps_warning:
             self.report({"WARNING"}, self._run.job.fps_warning)
         context.window_manager.modal_handler_add(self)
@@ -341,9 +456,8 @@ class CleanFootContact(bpy.types.Operator):
             while not job.done:
                 job.step(TICK_SECONDS)
             message = finish_job(context, job)
-        except ValueError as err:
-            self.report({"ERROR"}, str(err))
-            return {"CANCELLED"}
+        except Exception as err:
+            return _failed(self, err)
         if job.fps_warning:
             self.report({"WARNING"}, job.fps_warning)
         self.report({"INFO"}, message)
@@ -360,9 +474,8 @@ class AnalyzeClip(bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             job = start_job(context)
-        except ValueError as err:
-            self.report({"ERROR"}, str(err))
-            return {"CANCELLED"}
+        except Exception as err:
+            return _failed(self, err)
         source = bpy.data.actions[job.source_name]
         store_analysis(source, job)
         feet = ", ".join(

@@ -180,10 +180,8 @@ class AdvancedPanel(_SubPanel, bpy.types.Panel):
         layout, settings = self.layout, context.scene.foot_contact
         layout.use_property_split, layout.use_property_decorate = True, False
         layout.prop(settings, "substeps")
-        row = layout.row()
-        row.enabled = False
-        row.prop(settings, "use_planner")
-        layout.label(text="Footstep planner: not implemented yet", icon="INFO")
+        layout.prop(settings, "simulation_preset")
+        layout.prop(settings, "use_planner")
         layout.prop(settings, "blend_frames")
         layout.prop(settings, "use_nla")
 
@@ -202,6 +200,8 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
         column = self.layout.column(align=True)
         column.label(text=f"Frames {r['first']}-{r['last']}, {r['case']}, {r['seconds']:.1f} s")
         column.label(text=f"Re-synced {r['resynced']} (falls {r['falls']}, failed {r['failed']})")
+        if r.get("relaxed"):
+            column.label(text=f"Relaxed constraints on {r['relaxed']} frames")
         column.label(text=f"Skate {r['skate_before']:.1f} -> {r['skate_after']:.1f} mm")
         column.label(text=f"Penetration {r['penetrate_before']:.1f} -> {r['penetrate_after']:.1f} mm")
         column.label(text=f"ZMP outside {r['zmp_out_before']:.0f}% -> {r['zmp_out_after']:.0f}%")

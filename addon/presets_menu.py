@@ -2,11 +2,13 @@
 
 Each menu lists the TOML presets shipped in `presets/` (read-only: an installed extension's
 folder) and the user's own, which Blender's `AddPresetBase` saves as Python presets under
-`scripts/presets/foot_contact_physics/`. `footcontact.load_preset` loads either kind.
+`scripts/presets/foot_contact_physics/`. `footcontact.load_preset` loads either kind, all or
+nothing: a key it does not know or a value it cannot take is one error line naming the key.
 """
 
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 from typing import ClassVar
 
@@ -14,7 +16,7 @@ import bpy
 from bl_operators.presets import AddPresetBase
 
 from ..core.character import character_settings
-from ..core.presets import PRESETS_DIR
+from ..core.presets import PRESETS_DIR, PresetError
 from ..core.rig import ROLE_KEYS, load_rig_map
 
 _DEFINES = ["settings = bpy.context.scene.foot_contact"]
@@ -46,6 +48,64 @@ def _load_character(settings, path: Path) -> None:
     settings.total_mass, settings.sex = character["total_mass"], character["sex"].upper()
     settings.property_unset("mu")
     settings.property_unset("case")
+
+
+def _load_python(settings, path: Path) -> None:
+    """A preset saved by `AddPresetBase`: its header, then `settings.<key> = <value>` lines. Every
+    line is checked before the first is applied, and a value Blender refuses undoes the others;
+    PresetError names the file, line and key (Blender's own preset loader skips unknown keys)."""
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    except (OSError, SyntaxError, ValueError) as err:
+        raise PresetError(f"{path}: cannot be read as a preset ({' '.join(str(err).split())})") from None
+    lines = []
+    for node in tree.body:
+        if isinstance(node, ast.Import | ast.ImportFrom) or _is_define(node):
+            continue
+        keys = _settings_keys(node.targets[0]) if isinstance(node, ast.Assign) else None
+        if keys is None or len(node.targets) != 1:
+            raise PresetError(f"{path}: line {node.lineno} is not a 'settings.<key> = <value>' line")
+        owner, key = settings, ".".join(keys)
+        for part in keys[:-1]:
+            owner = getattr(owner, part) if part in owner.bl_rna.properties else None
+            if owner is None:
+                break
+        if owner is None or keys[-1] not in owner.bl_rna.properties:
+            raise PresetError(f"{path}: line {node.lineno}: unknown key '{key}'; fix or delete that line")
+        try:
+            value = ast.literal_eval(node.value)
+        except ValueError:
+            where = f"{path}: line {node.lineno}"
+            raise PresetError(f"{where}: '{key}' is not a plain value; fix that line") from None
+        lines.append((node.lineno, owner, keys[-1], key, value))
+    saved = [(owner, name, getattr(owner, name)) for _, owner, name, _, _ in lines]
+    for lineno, owner, name, key, value in lines:
+        try:
+            setattr(owner, name, value)
+        except (TypeError, ValueError) as err:
+            for before in saved:
+                setattr(*before)
+            reason = " ".join(str(err).split()).removeprefix("bpy_struct: item.attr = val: ")
+            where = f"{path}: line {lineno}"
+            raise PresetError(f"{where}: '{key}' = {value!r} is refused ({reason}); fix that line") from None
+
+
+def _is_define(node: ast.stmt) -> bool:
+    """The `settings = bpy.context.scene.foot_contact` line of the header (`_DEFINES`)."""
+    return (
+        isinstance(node, ast.Assign)
+        and [ast.unparse(t) for t in node.targets] == ["settings"]
+        and ast.unparse(node.value) in (d.split(" = ", 1)[1] for d in _DEFINES)
+    )
+
+
+def _settings_keys(target: ast.expr) -> list[str] | None:
+    """['rig', 'left_foot'] for the target `settings.rig.left_foot`; None for any other target."""
+    keys = []
+    while isinstance(target, ast.Attribute):
+        keys.insert(0, target.attr)
+        target = target.value
+    return keys if isinstance(target, ast.Name) and target.id == "settings" and keys else None
 
 
 class RigMapPresets(bpy.types.Menu):
@@ -115,10 +175,9 @@ class LoadPreset(bpy.types.Operator):
         if menu not in (RigMapPresets, CharacterPresets):
             self.report({"ERROR"}, f"'{self.menu_idname}' is not a Foot Contact preset menu")
             return {"CANCELLED"}
-        if path.suffix.lower() == ".py":
-            return bpy.ops.script.execute_preset(filepath=str(path), menu_idname=self.menu_idname)
+        load = _load_python if path.suffix.lower() == ".py" else menu.load_toml
         try:
-            menu.load_toml(context.scene.foot_contact, path)
+            load(context.scene.foot_contact, path)
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}

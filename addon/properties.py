@@ -163,11 +163,18 @@ class FootContactSettings(bpy.types.PropertyGroup):
         max=100,
         soft_max=32,
     )
+    simulation_preset: StringProperty(
+        name="Simulation Preset",
+        description="The simulation's preset (substeps aside, which are set above): a name in "
+        "presets/simulation, or a .toml file of the same keys, whose `qp` names the solver preset "
+        "likewise; empty: default",
+        default="default",
+    )
     use_planner: BoolProperty(
         name="Footstep Planner",
-        description="Move the reference's footsteps where the balance controller wants them "
-        "(not implemented yet)",
-        default=False,
+        description="Balance with the inverted pendulum and LQR: planted feet held where they land, "
+        "swinging feet placed where balance needs them (off: pure tracking of the mocap)",
+        default=True,
     )
     blend_frames: IntProperty(
         name="Blend Frames",

@@ -13,6 +13,7 @@ from pathlib import Path
 import bpy
 
 SUFFIXES = (".bvh", ".fbx", ".blend")
+_AGAIN = "; it is damaged or cut short: export it again"
 
 
 def load_armature(path: str | Path, armature: str | None = None) -> bpy.types.Object:
@@ -27,15 +28,20 @@ def load_armature(path: str | Path, armature: str | None = None) -> bpy.types.Ob
         raise ValueError(f"{path.name}: unsupported file type '{suffix}' (use one of {', '.join(SUFFIXES)})")
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path.name}: the file is empty (0 bytes); export it again")
+    if suffix == ".bvh":
+        check_bvh_numbers(path)
     try:
         with _native_output_silenced():
             result = _import(path, suffix)
     except RuntimeError as err:  # the importers report errors by raising from the operator
         lines = [ln.strip() for ln in str(err).splitlines() if ln.strip() and not ln.startswith("Location:")]
         reason = lines[-1] if lines else "unreadable"
-        raise ValueError(f"{path.name}: Blender's importer could not read the file ({reason})") from None
+        message = f"{path.name}: Blender's importer could not read the file ({reason}){_AGAIN}"
+        raise ValueError(message) from None
     if result != {"FINISHED"}:
-        raise ValueError(f"{path.name}: Blender's importer could not read the file")
+        raise ValueError(f"{path.name}: Blender's importer could not read the file{_AGAIN}")
     candidates = [ob for ob in bpy.context.scene.objects if ob.type == "ARMATURE"]
     if armature is not None:
         candidates = [ob for ob in candidates if ob.name == armature]
@@ -47,6 +53,33 @@ def load_armature(path: str | Path, armature: str | None = None) -> bpy.types.Ob
     obj = animated[0]
     bpy.context.view_layer.objects.active = obj
     return obj
+
+
+def check_bvh_numbers(path: Path) -> None:
+    """ValueError naming the joint, channel and frame of the first NaN or infinite value in a BVH's
+    motion: Blender's importer would silently key it as a zero rotation or offset."""
+    channels: list[tuple[str, str]] = []
+    joint = ""
+    with open(path, encoding="utf-8", errors="replace") as lines:
+        for line in lines:
+            words = line.split()
+            if words[:1] == ["MOTION"]:
+                break
+            if words[:1] in (["ROOT"], ["JOINT"]) and len(words) > 1:
+                joint = words[1]
+            elif words[:1] == ["CHANNELS"]:
+                channels += [(joint, channel) for channel in words[2:]]
+        frame = 0
+        for line in lines:
+            if line.startswith(("Frames:", "Frame Time:")) or not line.strip():
+                continue
+            frame += 1
+            for (joint, channel), word in zip(channels, line.split(), strict=False):
+                if word.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+                    raise ValueError(
+                        f"{path.name}: joint '{joint}' has a {word} value ({channel}) on frame {frame}, "
+                        "which Blender's importer would read as 0; fix the file and export it again"
+                    )
 
 
 def _import(path: Path, suffix: str) -> set[str]:

@@ -9,7 +9,8 @@ Reads a `ContactLayout` and, every step, the points' kinematics; keeps two piece
   (paper eq. 4) V^T J qdd + V^T dJ v + dV^T J v >= l_c with the Baumgarte-style lower bound
   l_c = -stiffness * V^T (p - anchor) - damping * V^T v: a point that slid or sank out of its cone
   is pushed back, a point inside it may move as the cone allows. A site higher than the case's
-  touch tolerance (or switched off) drags its anchor along, so it lands where it comes down.
+  touch tolerance (or switched off) has no rows and drags its anchor along, so it comes down freely
+  and lands where it comes down.
 
 Pyramids turn with their foot's heading (heel -> toe, projected on the ground), so every direction
 is linear in the per-foot heading (cos, sin) and is one product with a constant matrix.
@@ -144,7 +145,8 @@ class FootContacts:
         rate = n * (case.stiffness * (pos - self.anchor) + case.damping * vel) + dn * vel
         lower = -rate.sum(1) - drift[nl:]
         self.cone_rows = rows[nl:]
-        self.cone_lower = np.where(self.row_active, lower, -np.inf)
+        # a site above the touch tolerance is free: its rows would only brake its way down
+        self.cone_lower = np.where(lifted, -np.inf, lower)
 
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""

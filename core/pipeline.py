@@ -21,6 +21,8 @@ import numpy as np
 from .character import Character, build_character
 from .contact_cases import build_layout, load_case
 from .contact_schedule import ContactSchedule, detect_contacts
+from .footstep_planner import BalancePlanner, load_planner_settings
+from .input_checks import check_motion, floor_frames, pass_through
 from .metrics import before_after, motion_series, tracking_series
 from .motion import Motion
 from .pose_from_model import motion_from_configurations
@@ -51,6 +53,7 @@ class CleanSettings:
     fps: float | None = None  # frame-rate override
     frames: tuple[int, int] | None = None  # range to simulate; None: all
     simulation: str = "default"  # presets/simulation/<name>.toml
+    planner: str | None = "default"  # presets/planner/<name>.toml; None: pure tracking (no balance planner)
     rig_map: dict[str, str] | None = None
     # (F, 2) per frame of the motion and foot (left, right): +1 force contact, -1 force none, 0 auto
     contact_overrides: np.ndarray | None = None
@@ -97,6 +100,7 @@ class CleanResult:
             "resynced_frames": [int(f + offset) for f in sim.resynced],
             "fall_frames": [int(f + offset) for f in sim.falls],
             "failed_frames": [int(f + offset) for f in sim.failed],
+            "floor_frames": [int(f + offset) for f in sim.passed],
             "relaxed_frames": {str(f + offset): groups for f, groups in sim.relaxed.items()},
             "max_eom_residual": float(sim.eom_residual.max()),
             "max_cone_violation": float(sim.cone_violation.max()),
@@ -110,6 +114,7 @@ class Cleaner:
     """The pipeline for one motion, resumable: `advance(n)` simulates n more frames."""
 
     def __init__(self, motion: Motion, settings: CleanSettings | None = None, segment_inertias=None) -> None:
+        check_motion(motion, settings)  # one clear line for a clip that cannot be cleaned
         self.settings = s = settings or CleanSettings()
         self.source = motion
         self.seconds: dict[str, float] = {}
@@ -122,6 +127,7 @@ class Cleaner:
             clip, rig, total_mass=s.total_mass, settings=s.character, segment_inertias=segment_inertias
         )
         self.reference = build_reference(self.character, clip, fps=s.fps)
+        self.floor = floor_frames(self.character, clip)  # lying or sitting: not simulated
         self.clip = clip
         self.seconds["model"] = time.perf_counter() - started
 
@@ -137,14 +143,22 @@ class Cleaner:
         )
         if s.contact_overrides is not None:
             _apply_overrides(self.schedule, np.asarray(s.contact_overrides)[first : last + 1])
+        self.seconds["schedule"] = time.perf_counter() - started
+        started = time.perf_counter()
+        planner = None
+        if s.planner is not None:
+            feet = {side: self.schedule.foot(side).active for side in FOOT_SIDES}
+            planner = BalancePlanner(self.character, self.reference, feet, load_planner_settings(s.planner))
         self.simulation = Simulation(
             self.character,
             self.reference,
             layout,
             self.schedule.active,
             load_simulation_settings(s.simulation),
+            planner,
+            passive=np.isin(np.arange(clip.n_frames) + clip.frame_start, self.floor),
         )
-        self.seconds["schedule"] = time.perf_counter() - started
+        self.seconds["planner"] = time.perf_counter() - started
         self.seconds["simulate"] = 0.0
 
     @property
@@ -168,6 +182,7 @@ class Cleaner:
         started = time.perf_counter()
         simulated = motion_from_configurations(self.character, self.clip, self.simulation.result.q)
         motion = _splice(self.source, simulated, self.first_frame, self.settings.blend_frames)
+        motion = pass_through(self.source, motion, self.floor)
         self.seconds["pose"] = time.perf_counter() - started
         return CleanResult(
             motion,

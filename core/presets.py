@@ -6,6 +6,8 @@ nested schema dict (a TOML table). Keys the schema does not name are errors, so 
 
 from __future__ import annotations
 
+import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,12 +47,24 @@ def load_preset(path: str | Path, schema: dict[str, Any]) -> dict[str, Any]:
     """Read a TOML file and check it against `schema`; returns the values with defaults filled in."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise PresetError(f"{path}: preset file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise PresetError(f"{path}: cannot read the preset ({err})") from None
     except tomllib.TOMLDecodeError as err:
-        raise PresetError(f"{path}: not valid TOML ({err})") from None
+        raise PresetError(f"{path}: not valid TOML ({err}{_quoted_line(text, str(err))})") from None
     return check_preset(data, schema, str(path))
+
+
+def _quoted_line(text: str, error: str) -> str:
+    """': <the line>' of the line a TOML error message points at, so the message shows the key."""
+    found = re.search(r"at line (\d+)", error)
+    lines = text.splitlines()
+    if found is None or not 0 < int(found[1]) <= len(lines):
+        return ""
+    return f": {lines[int(found[1]) - 1].strip()[:80]!r}"
 
 
 def check_preset(data: dict[str, Any], schema: dict[str, Any], where: str) -> dict[str, Any]:
@@ -99,6 +113,8 @@ def _check_scalar(value: Any, kind: type, spec: Field, where: str, name: str) ->
         value, ok = float(value), True
     if not ok:
         raise PresetError(f"{where}: '{name}' must be {kind.__name__}, got {type(value).__name__} {value!r}")
+    if kind is float and not math.isfinite(value):
+        raise PresetError(f"{where}: '{name}' = {value!r} is not a finite number")
     if spec.choices is not None and value not in spec.choices:
         raise PresetError(f"{where}: '{name}' = {value!r} is not one of {list(spec.choices)}")
     if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):

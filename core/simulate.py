@@ -17,6 +17,7 @@ import pinocchio as pin
 
 from .character import Character
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
+from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
 from .point_kinematics import point_tracks
 from .presets import Field, load_preset, preset_path
@@ -87,6 +88,8 @@ class SimulationResult:
     falls: list[int] = field(default_factory=list)  # frames where a fall was detected
     failed: list[int] = field(default_factory=list)  # frames with a step the QP could not solve
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
+    pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
+    passed: list[int] = field(default_factory=list)  # frames not simulated (the reference passes through)
 
 
 class Simulation:
@@ -102,8 +105,14 @@ class Simulation:
         layout: ContactLayout,
         active: np.ndarray,
         settings: dict | None = None,
+        planner: BalancePlanner | None = None,
+        passive: np.ndarray | None = None,
     ) -> None:
         self.settings = settings or load_simulation_settings()
+        self.planner = planner
+        # (F,) frames not simulated (contacts the model lacks, e.g. lying on the floor): the
+        # reference passes through and the state re-starts from it after them
+        self.passive = np.zeros(reference.n_frames, bool) if passive is None else np.asarray(passive, bool)
         self.character, self.reference, self.layout = character, reference, layout
         self.active = np.asarray(active, dtype=bool)
         model = character.model
@@ -154,11 +163,25 @@ class Simulation:
         substeps = self.settings["substeps"]
         dt = 1.0 / (ref.fps * substeps)
         last = min(f + 1, ref.n_frames - 1)
+        if self.passive[f]:
+            r.q[f], r.v[f] = ref.q[f], ref.v[f]
+            r.passed.append(f)
+            self.q, self.v = ref.q[last].copy(), ref.v[last].copy()
+            self.qp.reset(self.q, self.v, self.active[last])
+            self._fallen_for = 0
+            if self.planner is not None:
+                self.planner.reset(last, self.q, self.v)
+            self.frame += 1
+            return
         r.q[f], r.v[f] = self.q, self.v
+        if self.planner is None:
+            (q_a, v_a), (q_b, v_b) = (ref.q[f], ref.v[f]), (ref.q[last], ref.v[last])
+        else:
+            (q_a, v_a), (q_b, v_b) = self.planner.current(), self.planner.plan(f, self.q, self.v)
         for i in range(substeps):
             s = i / substeps
-            q_ref = pin.interpolate(self.model, ref.q[f], ref.q[last], s)
-            v_ref = (1 - s) * ref.v[f] + s * ref.v[last]
+            q_ref = pin.interpolate(self.model, q_a, q_b, s)
+            v_ref = (1 - s) * v_a + s * v_b
             a_ref = (1 - s) * ref.a[f] + s * ref.a[last]
             active = self.active[f] | self._touching(self.q)
             step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, active, dt)
@@ -179,10 +202,20 @@ class Simulation:
                 break
             self.q, self.v = semi_implicit_euler(self.model, self.q, self.v, step.qdd, dt)
         else:
-            if self._fallen(last):
+            if self._fallen(last, q_b):
                 r.falls.append(f)
                 self._resync(last)
         self.frame += 1
+
+    def push(self, impulse: np.ndarray) -> None:
+        """An external impulse (3,) [N s, world] at the root (pelvis) origin, now: the velocity
+        jumps by M^-1 J^T [impulse, 0] (J the root joint's world-aligned Jacobian)."""
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, self.q)
+        jac = pin.getJointJacobian(m, d, 1, pin.LOCAL_WORLD_ALIGNED)
+        wrench = np.concatenate([np.asarray(impulse, dtype=float), np.zeros(3)])
+        self.v = self.v + pin.computeMinverse(m, d, self.q) @ (jac.T @ wrench)
+        self.result.pushes.append(self.frame)
 
     def _touching(self, q: np.ndarray) -> np.ndarray:
         """(P,) points at or below the ground (within the case's touch tolerance): a foot that the
@@ -191,11 +224,12 @@ class Simulation:
         z = np.array([self.data.oMi[j].act(p)[2] for j, p in self._point_frames])
         return z < self.character.ground_height + self.layout.case.touch_tolerance
 
-    def _fallen(self, f: int) -> bool:
+    def _fallen(self, f: int, target: np.ndarray) -> bool:
+        """Fallen: COM too low against the reference's at frame f, or root too far from `target`."""
         fall = self.settings["fall"]
         com = pin.centerOfMass(self.model, self.data, self.q)
         low = self._com_ref[f, 2] - com[2] > fall["height"]
-        far = np.linalg.norm(self.q[:3] - self.reference.q[f, :3]) > fall["distance"]
+        far = np.linalg.norm(self.q[:3] - target[:3]) > fall["distance"]
         self._fallen_for = self._fallen_for + 1 if (low or far) else 0
         return self._fallen_for >= fall["frames"]
 
@@ -204,6 +238,8 @@ class Simulation:
         self.q, self.v = self.reference.q[f].copy(), self.reference.v[f].copy()
         self.qp.reset(self.q, self.v, self.active[f])
         self._fallen_for = 0
+        if self.planner is not None:
+            self.planner.reset(f, self.q, self.v)
 
 
 def simulate(

@@ -263,7 +263,13 @@ class TrackingQP:
         self.compute_terms(q, v)
         self.assemble(q, v, q_ref, v_ref, a_ref, active, dt)
         res, relaxed, iterations = self.solve_qp()
-        return self.recover(q, v, res, relaxed, iterations)
+        out = self.recover(q, v, res, relaxed, iterations)
+        if out.solved and not out.relaxed and out.cone_violation > 0.0:
+            # a cone row missed by more than the margin allowed for (e.g. a foot arriving too fast
+            # to stop in one step): solved again without the cones, and reported as relaxed
+            res, relaxed, more = self.solve_qp(drop=("velocity_cones",))
+            out = self.recover(q, v, res, relaxed, iterations + more)
+        return out
 
     def compute_terms(self, q: np.ndarray, v: np.ndarray) -> None:
         """Pinocchio: M (upper triangle), h = C v + g, world Jacobians and their derivatives."""
@@ -333,8 +339,9 @@ class TrackingQP:
         sw[self._grounded] = np.sqrt(s.ground_weight)
         return rows * sw[:, None], sw * (a_des - drift)
 
-    def solve_qp(self) -> tuple[QPResult, tuple[str, ...], int]:
-        """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure."""
+    def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
+        """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure, or
+        at once without the groups named in `drop`."""
         self.solver.update(
             Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=self.l, u=self.u
         )
@@ -343,7 +350,7 @@ class TrackingQP:
         l, u = self.l.copy(), self.u.copy()
         self._bounds_used = (l, u)
         for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound)):
-            if res.solved or len(rows) == 0:
+            if len(rows) == 0 or (res.solved and name not in drop):
                 continue
             l[rows], u[rows] = -INFINITY, INFINITY
             self.solver.update(l=l, u=u)

@@ -227,7 +227,7 @@ def labels(log: list) -> str:
 def test_every_panel_draws_without_an_armature(settings):
     log = draw_all(bpy.context)
     assert "Select an armature with an action" in labels(log)
-    assert "not implemented yet" in labels(log)
+    assert any(name == "prop" and args[1:] == ("use_planner",) for name, args, _ in log)
 
 
 def test_every_panel_draws_with_a_cleaned_armature(settings):

@@ -1,0 +1,104 @@
+"""Push recovery: the largest horizontal impulse at the pelvis a walking character survives.
+
+    uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N] [--jobs N]
+
+A walk (the project's own procedural walk without its turn, or a BVH given with --clip) is cleaned
+with Case 1; at frame N (default: the left foot's first lift-off after one second, so a push to
+the left meets the foot that can step that way) the simulation receives an impulse J [N s] at the
+root, forward (along the walking direction) or sideways (to the left), and runs on for `WINDOW`
+seconds. The character survives when no frame in that window is re-synced (fall or failed step)
+that the same clean without the push does not re-sync too. For the planner on and off, impulses
+from 10 to 150 N s in steps of 10 are tried; the table gives the largest impulse below which every
+one was survived, and whether 40 N s (the issue's test, for 70 kg) is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from foot_contact_physics.core.motion import Motion
+from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
+from foot_contact_physics.core.procedural_walk import procedural_walk
+
+
+def walk(clip: str | None) -> Motion:
+    if clip is None:
+        return procedural_walk(seconds=4.0, turn_deg=0.0, skate=0.0, sink=0.0)
+    from foot_contact_physics.addon.action_io import read_motion
+    from foot_contact_physics.addon.scene_import import load_armature
+
+    return read_motion(load_armature(Path(clip)))
+
+
+WINDOW = 1.0  # [s] after the push: the recovering steps
+
+
+def resyncs_after(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> set[int]:
+    """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame`."""
+    sim = Cleaner(motion, CleanSettings(planner=planner)).simulation
+    sim.advance(frame)
+    if np.any(impulse):
+        sim.push(impulse)
+    sim.advance(int(WINDOW * motion.fps))
+    return {f for f in sim.result.resynced if f >= frame}
+
+
+def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
+    cleaner = Cleaner(motion, CleanSettings(planner=None))
+    q = cleaner.reference.q
+    forward = q[min(frame + 5, len(q) - 1), :2] - q[max(frame - 5, 0), :2]
+    forward /= np.linalg.norm(forward)
+    d = np.array([-forward[1], forward[0]]) if sideways else forward
+    return np.array([d[0], d[1], 0.0])
+
+
+IMPULSES = np.arange(10.0, 151.0, 10.0)  # [N s]
+
+
+def largest(args: tuple) -> tuple[str, bool, float, bool]:
+    clip, planner, frame, sideways = args
+    motion = walk(clip)
+    unit = direction(motion, frame, sideways)
+    baseline = resyncs_after(motion, planner, frame, 0 * unit)
+    survived = [resyncs_after(motion, planner, frame, j * unit) <= baseline for j in IMPULSES]
+    failed = [j for j, ok in zip(IMPULSES, survived, strict=True) if not ok]
+    below = (min(failed) - 10.0) if failed else float(IMPULSES[-1])
+    return ("sideways" if sideways else "forward", planner is not None, below, bool(survived[3]))
+
+
+def push_frame(motion: Motion) -> int:
+    """The left foot's first lift-off after one second."""
+    cleaner = Cleaner(motion, CleanSettings(planner=None))
+    down = cleaner.schedule.foot("left").active
+    start = int(motion.fps)
+    lifts = np.flatnonzero(down[start - 1 : -1] & ~down[start:]) + start
+    return int(lifts[0]) if len(lifts) else start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clip")
+    parser.add_argument("--frame", type=int)
+    parser.add_argument("--jobs", type=int, default=os.cpu_count())
+    a = parser.parse_args()
+    frame = a.frame if a.frame is not None else push_frame(walk(a.clip))
+    runs = [(a.clip, p, frame, side) for p in ("default", None) for side in (False, True)]
+    with ProcessPoolExecutor(a.jobs) as pool:
+        rows = list(pool.map(largest, runs))
+    machine = f"{platform.node()}, {platform.processor() or platform.machine()}"
+    print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}; {machine}")
+    print()
+    print("| direction | planner | every impulse up to [N s] survived | survives 40 N s |")
+    print("|---|---|---:|---|")
+    for side, planner, value, ok in rows:
+        print(f"| {side} | {'on' if planner else 'off'} | {value:.0f} | {'yes' if ok else 'no'} |")
+
+
+if __name__ == "__main__":
+    main()

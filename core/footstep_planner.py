@@ -1,0 +1,309 @@
+"""Balance and footstep planning (paper 4.2 and 6; Kwon & Hodgins 2010): the reference, re-planned online.
+
+Preprocessing: the reference centre of mass (Pinocchio) and the IPC that follows it
+(`core.ipc.desired_velocities`), with the pendulum length from the COM height and the facing
+direction from the hips.
+
+Online, at each mocap frame f, from the simulated state: the deviation of the simulated COM from
+the IPC's (position and velocity, world horizontal [m, m/s]) is rolled out over a short horizon
+under the LQR controllers (ballistic where the schedule has no foot down). What the IPC does is
+what the character should do:
+- the pelvis of the reference is moved by the rolled-out COM deviation (so the tracking QP follows
+  the balance controller, not the mocap's unreachable root);
+- a swinging foot lands where the cart is predicted to be at its touchdown, shifted from the mocap's
+  footprint by the cart's predicted deviation (clamped to `max_step_shift`); the shift blends in over
+  the swing;
+- a planted foot stays where it touched down: the lower of its toe and heel points (the pivot) is
+  held in place while the mocap's foot turns about it, so skating is removed from the reference;
+- the legs reach these foot targets by damped least-squares IK (`core.leg_ik`).
+The result is the configuration (and velocity) that the QP tracks at frame f + 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .character import Character
+from .ipc import IPC, LQRWeights, com_of, com_velocity_of, desired_velocities
+from .leg_ik import LegIK
+from .presets import Field, load_preset, preset_path
+from .reference import Reference
+
+SIDES = ("left", "right")
+_WEIGHTS = {k: Field(float, low=0.0) for k in ("theta", "velocity", "theta_rate")} | {
+    "control": Field(float, low=1e-9)
+}
+PLANNER_SCHEMA = {
+    "facing": _WEIGHTS,
+    "lateral": _WEIGHTS,
+    "smoothness": Field(float, low=0.0),
+    "position_gain": Field(float, low=0.0),
+    "horizon": Field(float, low=0.0),
+    "root_follow": Field(float, low=0.0, high=1.0),
+    "max_step_shift": Field(float, low=0.0),
+    "step_deadband": Field(float, low=0.0),
+    "max_slide_speed": Field(float, low=0.0),
+    "pivot_switch": Field(float, low=0.0),
+    "min_length": Field(float, low=0.05),
+    "swing_clearance": Field(float, low=0.0),
+    "clearance_ramp": Field(float, low=0.0),
+    "ik": {
+        "orientation_weight": Field(float, low=0.0),
+        "damping": Field(float, low=0.0),
+        "iterations": Field(int, low=1, high=50),
+    },
+}
+
+
+def load_planner_settings(name_or_path: str | Path = "default") -> dict:
+    """presets/planner/<name>.toml (or a TOML path), checked."""
+    return load_preset(preset_path("planner", name_or_path), PLANNER_SCHEMA)
+
+
+@dataclass
+class PlanRecord:
+    """What the planner changed, per mocap frame (F frames), world horizontal [m]."""
+
+    root_shift: np.ndarray  # (F, 2) pelvis moved from the mocap's
+    foot_shift: np.ndarray  # (F, 2, 2) per side (left, right): foot target moved from the mocap's
+    pivot: np.ndarray  # (F, 2) per side: the point held still, 0 toe, 1 heel, -1 none (swinging)
+    landings: list[dict] = field(default_factory=list)  # per touchdown: frame, side, shift [m]
+
+
+class BalancePlanner:
+    """The IPC planner over `reference`; `foot_down[side]` (F,) bool is the contact schedule per foot."""
+
+    def __init__(
+        self,
+        character: Character,
+        reference: Reference,
+        foot_down: dict[str, np.ndarray],
+        settings: dict | None = None,
+    ) -> None:
+        self.settings = s = settings or load_planner_settings()
+        self.character, self.reference = character, reference
+        model = character.model
+        self.model, self.data = model, model.createData()
+        n = reference.n_frames
+        self.foot_down = {side: np.asarray(foot_down[side], dtype=bool) for side in SIDES}
+        self.flight = ~(self.foot_down["left"] | self.foot_down["right"])
+        self.ik = LegIK(
+            model,
+            {side: character.segment(f"{side}_foot").frame_id for side in SIDES},
+            {side: model.getJointId(f"{side}_hip") for side in SIDES},
+            s["ik"]["orientation_weight"],
+            s["ik"]["damping"],
+            s["ik"]["iterations"],
+        )
+        self._pivots = {side: (character.feet[side].toe, character.feet[side].heel) for side in SIDES}
+        self._reference_kinematics()
+        ground = character.ground_height
+        self.lengths = np.maximum(self.com[:, 2] - ground, s["min_length"])
+        self.ipc = IPC(1.0 / reference.fps, LQRWeights(**s["facing"]), LQRWeights(**s["lateral"]))
+        self.track = desired_velocities(
+            self.ipc,
+            self.com[:, :2],
+            self.com_velocity[:, :2],
+            self.lengths,
+            self.headings,
+            self.flight,
+            s["smoothness"],
+        )
+        self._steps = self.ipc.transitions(self.lengths, self.headings, self.flight)
+        self.horizon = max(1, round(s["horizon"] * reference.fps))
+        self.carry = carrying_weights(self.foot_down["left"], self.foot_down["right"])
+        self.record = PlanRecord(np.zeros((n, 2)), np.zeros((n, 2, 2)), np.full((n, 2), -1))
+        self.reset(0, reference.q[0], reference.v[0])
+
+    # --- preprocessing ----------------------------------------------------------------------
+
+    def _reference_kinematics(self) -> None:
+        """COM (F, 3), its velocity, facing (F, 2), foot placements and pivot points of the reference."""
+        m, d, ref = self.model, self.data, self.reference
+        n = ref.n_frames
+        self.com, self.com_velocity = np.empty((n, 3)), np.empty((n, 3))
+        self.headings = np.empty((n, 2))
+        self.feet_ref = {side: [] for side in SIDES}
+        self.pivots_ref = np.empty((n, 2, 2, 3))  # frame, side, (toe, heel), xyz
+        self.sole_height = np.empty((n, 2))  # lowest plate point above the ground [m]
+        plates = [np.asarray(self.character.feet[side].frames, dtype=int) for side in SIDES]
+        hips = [m.getJointId(f"{side}_hip") for side in SIDES]
+        for f in range(n):
+            self.com[f] = pin.centerOfMass(m, d, ref.q[f], ref.v[f])
+            self.com_velocity[f] = d.vcom[0]
+            pin.updateFramePlacements(m, d)
+            lateral = d.oMi[hips[0]].translation - d.oMi[hips[1]].translation
+            self.headings[f] = (lateral[1], -lateral[0])
+            for i, side in enumerate(SIDES):
+                self.feet_ref[side].append(d.oMf[self.ik.feet[side]].copy())
+                for k, point in enumerate(self._pivots[side]):
+                    self.pivots_ref[f, i, k] = d.oMi[point.joint].act(point.local)
+                self.sole_height[f, i] = min(d.oMf[int(j)].translation[2] for j in plates[i])
+        self.sole_height -= self.character.ground_height
+        self.pivot_speed = np.linalg.norm(np.gradient(self.pivots_ref[..., :2], axis=0), axis=-1) * ref.fps
+        self.headings /= np.linalg.norm(self.headings, axis=1, keepdims=True)
+
+    # --- online -----------------------------------------------------------------------------
+
+    def reset(self, f: int, q: np.ndarray, v: np.ndarray) -> None:
+        """Start again at frame f (after a re-sync): the plan equals the reference there."""
+        self._q_plan, self._v_plan = self.reference.q[f].copy(), self.reference.v[f].copy()
+        self._frame = f
+        self._shift = {side: np.zeros(2) for side in SIDES}  # current foot target shift
+        self._lift = {side: np.zeros(2) for side in SIDES}  # shift when the foot left the ground
+        self._anchor = {side: None for side in SIDES}  # (pivot index, world xy) of a planted foot
+        self._ik_delta = np.zeros(self.model.nv)
+        self._cart = (np.zeros(2), np.zeros(2))  # the IPC cart's deviation: position [m], velocity [m/s]
+
+    def current(self) -> tuple[np.ndarray, np.ndarray]:
+        """The planned configuration and velocity of the frame the simulation is at."""
+        return self._q_plan, self._v_plan
+
+    def plan(self, f: int, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The configuration (nq,) and velocity (nv,) to track at frame f + 1, from the simulated
+        state (q, v) at frame f."""
+        ref, m, d = self.reference, self.model, self.data
+        nxt = min(f + 1, ref.n_frames - 1)
+        com = pin.centerOfMass(m, d, q, v)
+        com_v = d.vcom[0]
+        track, length = self.track.states, self.lengths[f]
+        # the IPC's deviation from its track: its cart (where the feet go) runs on from the last
+        # frame's prediction; its pendulum leans and turns as the simulated COM deviates
+        cart, cart_v = self._cart
+        delta = np.zeros(8)
+        delta[0:2], delta[4:6] = cart, cart_v
+        delta[2:4] = (com[:2] - com_of(track[f], length) - cart) / length
+        delta[6:8] = (com_v[:2] - com_velocity_of(track[f], length) - cart_v) / length
+        stop = min(ref.n_frames, f + 1 + self.horizon)
+        span = slice(f, stop - 1)
+        desired = self.track.desired[span] - self.settings["position_gain"] * (
+            com[:2] - com_of(track[f], length)
+        )
+        rolled = self.ipc.rollout(track[f] + delta, desired, self._steps[0][span], self._steps[1][span])
+        deviation = rolled[: stop - f] - track[f:stop]  # (H + 1, 8): deviation of the IPC from its track
+        step = deviation[min(1, len(deviation) - 1)]
+        self._cart = (step[0:2].copy(), step[4:6].copy())
+
+        targets = {}
+        pin.framesForwardKinematics(m, d, q)
+        for i, side in enumerate(SIDES):
+            shift = self._foot_shift(side, i, f, nxt, deviation, q)
+            self._shift[side] = shift
+            self.record.foot_shift[nxt, i] = shift
+            target = self.feet_ref[side][nxt].copy()
+            target.translation = target.translation + np.array(
+                [shift[0], shift[1], self._lift_height(side, i, nxt)]
+            )
+            targets[side] = target
+        # the body is carried by its stance foot: the pelvis moves as that foot's target does
+        w = self.carry[nxt]
+        carried = w * self._shift["left"] + (1.0 - w) * self._shift["right"]
+        root_shift = self.settings["root_follow"] * carried
+        root_rate = (root_shift - self.record.root_shift[f]) * ref.fps if nxt > f else np.zeros(2)
+        q_plan = ref.q[nxt].copy()
+        q_plan[:2] += root_shift
+        self.record.root_shift[nxt] = root_shift
+        q_ik = self.ik.solve(q_plan, targets)
+        ik_delta = pin.difference(m, q_plan, q_ik)
+        v_plan = ref.v[nxt].copy()
+        rotation = pin.Quaternion(q_plan[3:7]).toRotationMatrix()  # free-flyer v is in the root frame
+        v_plan[:3] += rotation.T @ np.array([root_rate[0], root_rate[1], 0.0])
+        if nxt > f:
+            v_plan[6:] += (ik_delta[6:] - self._ik_delta[6:]) * ref.fps
+        self._ik_delta = ik_delta
+        self._q_plan, self._v_plan = q_ik, v_plan
+        return q_ik, v_plan
+
+    def _lift_height(self, side: str, i: int, f: int) -> float:
+        """Upward shift [m] of a swinging foot whose mocap sole comes within `swing_clearance` of the
+        ground before its scheduled touchdown (it would hit the floor and drag), ramped in and out."""
+        down = self.foot_down[side]
+        if down[f]:
+            return 0.0
+        lifted, landing = _last_true(down, f), _next_true(down, f)
+        ramp = max(1.0, self.settings["clearance_ramp"] * self.reference.fps)
+        since = np.inf if lifted is None else f - lifted
+        until = np.inf if landing is None else landing - f
+        envelope = min(1.0, since / ramp, until / ramp)
+        return envelope * max(0.0, self.settings["swing_clearance"] - self.sole_height[f, i])
+
+    def _foot_shift(
+        self, side: str, i: int, f: int, nxt: int, deviation: np.ndarray, q: np.ndarray
+    ) -> np.ndarray:
+        """Horizontal shift (2,) [m] of the foot target at frame `nxt` from the mocap's foot."""
+        down = self.foot_down[side]
+        if down[nxt]:
+            pivots = self.pivots_ref[nxt, i]
+            speed = self.pivot_speed[nxt, i]
+            k = int(np.argmin(speed))  # the slower of toe and heel in the mocap is the pivot
+            anchor = self._anchor[side]
+            if anchor is not None and speed[anchor[0]] - speed[k] < self.settings["pivot_switch"]:
+                k = anchor[0]  # a foot that slides or turns about evenly keeps its pivot
+            self.record.pivot[nxt, i] = k
+            if anchor is None:  # touchdown: the pivot is held where the plan put the foot
+                anchor = self._anchor[side] = (k, pivots[k, :2] + self._shift[side])
+                self.record.landings.append(
+                    {"frame": int(nxt), "side": side, "shift_m": float(np.linalg.norm(self._shift[side]))}
+                )
+            elif anchor[0] != k:  # the pivot changes: the new one is held where the target has it
+                anchor = self._anchor[side] = (k, pivots[k, :2] + self._shift[side])
+            shift = anchor[1] - pivots[k, :2]
+            # a mocap foot that moves fast is stepping, not skating: follow it (the anchor moves along)
+            limit = self.settings["max_slide_speed"] / self.reference.fps
+            change = shift - self._shift[side]
+            if np.linalg.norm(change) > limit:
+                shift = self._shift[side] + change * (limit / np.linalg.norm(change))
+                self._anchor[side] = (k, pivots[k, :2] + shift)
+            return shift
+        if self._anchor[side] is not None:  # lift-off
+            self._lift[side] = self._shift[side].copy()
+            self._anchor[side] = None
+        touchdown = _next_true(down, nxt)
+        if touchdown is None:
+            return self._lift[side]
+        lift = _last_true(down, nxt)
+        ahead = min(touchdown - f, len(deviation) - 1)
+        landing = deviation[ahead, 0:2]  # the IPC cart's predicted deviation at touchdown
+        size, band = np.linalg.norm(landing), self.settings["step_deadband"]
+        landing = landing * max(0.0, 1.0 - band / size) if size > 0 else landing  # small ones: the mocap's
+        step = landing - self._lift[side]
+        limit = self.settings["max_step_shift"]
+        if np.linalg.norm(step) > limit:
+            step *= limit / np.linalg.norm(step)
+        start = -1 if lift is None else lift
+        phase = np.clip((nxt - start) / max(touchdown - start, 1), 0.0, 1.0)
+        return self._lift[side] + step * phase * phase * (3.0 - 2.0 * phase)
+
+
+def carrying_weights(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """(F,) share of the body carried by the left foot: 1 on the left foot alone, 0 on the right
+    alone, linear across double support from the foot that was alone to the next; held in flight."""
+    n = len(left)
+    w = np.full(n, np.nan)
+    w[left & ~right] = 1.0
+    w[right & ~left] = 0.0
+    known = np.flatnonzero(~np.isnan(w))
+    if not len(known):
+        return np.full(n, 0.5)
+    w[: known[0]] = w[known[0]]
+    w[known[-1] :] = w[known[-1]]
+    both = left & right
+    inside = np.flatnonzero(np.isnan(w) & both)
+    w[inside] = np.interp(inside, known, w[known])
+    rest = np.flatnonzero(np.isnan(w))  # flight: the last known share
+    w[rest] = w[known[np.searchsorted(known, rest) - 1]]
+    return w
+
+
+def _next_true(mask: np.ndarray, f: int) -> int | None:
+    hits = np.flatnonzero(mask[f:])
+    return int(f + hits[0]) if len(hits) else None
+
+
+def _last_true(mask: np.ndarray, f: int) -> int | None:
+    hits = np.flatnonzero(mask[: f + 1])
+    return int(hits[-1]) if len(hits) else None

@@ -1,0 +1,230 @@
+"""The balance planner: IPC and LQR (Riccati, stability, preprocessing fit), leg IK, the planned
+reference (planted feet held, the body carried by its stance foot) and whole clips with it on."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import scipy.linalg
+from conftest import MOCAP_DIR
+
+from foot_contact_physics.core.footstep_planner import carrying_weights, load_planner_settings
+from foot_contact_physics.core.ipc import (
+    IPC,
+    LQRWeights,
+    com_of,
+    desired_velocities,
+    error_model,
+    lqr_gain,
+    zero_order_hold,
+)
+from foot_contact_physics.core.leg_ik import LegIK
+from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
+from foot_contact_physics.core.procedural_walk import procedural_walk
+
+SETTINGS = load_planner_settings()
+FACING = LQRWeights(**SETTINGS["facing"])
+LATERAL = LQRWeights(**SETTINGS["lateral"])
+
+
+@pytest.mark.parametrize("length", [0.4, 0.9, 1.2])
+def test_lqr_gain_solves_the_riccati_equation_and_stabilises(length):
+    dt = 1 / 30
+    a, b = zero_order_hold(*error_model(length), dt)
+    w = FACING
+    q, r = np.diag([w.theta, w.velocity, w.theta_rate]), np.array([[w.control]])
+    p = scipy.linalg.solve_discrete_are(a, b, q, r)
+    k = lqr_gain(length, dt, w)
+    residual = a.T @ p @ a - p - a.T @ p @ b @ k + q  # the DARE with K = (R + B'PB)^-1 B'PA
+    assert np.abs(residual).max() < 1e-6 * np.abs(p).max()
+    assert np.abs(np.linalg.eigvals(a - b @ k)).max() < 0.99  # closed loop strictly stable
+    assert k[0, 0] < 0  # the cart accelerates towards the lean (u = -K e)
+
+
+def walk_com(n: int, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A walking COM: 1.2 m/s along a path that turns 90 degrees, swaying 3 cm sideways."""
+    t = np.arange(n) / fps
+    yaw = 0.5 * np.pi * np.clip((t - 2.0) / 1.0, 0.0, 1.0)
+    heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+    lateral = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
+    path = np.cumsum(1.2 * heading / fps, axis=0)
+    com = path + 0.03 * np.sin(np.pi * t / 0.55)[:, None] * lateral
+    return com, np.gradient(com, 1 / fps, axis=0), heading
+
+
+def test_preprocessing_makes_the_pendulum_follow_the_com():
+    fps, n = 30.0, 180
+    com, velocity, heading = walk_com(n, fps)
+    lengths = np.full(n, 0.95)
+    ipc = IPC(1 / fps, FACING, LATERAL)
+    args = (ipc, com, velocity, lengths, heading, np.zeros(n, bool), SETTINGS["smoothness"])
+    track = desired_velocities(*args)
+    error = np.linalg.norm(com_of(track.states, lengths) - com, axis=1)
+    assert error.mean() < 0.002 and error.max() < 0.01  # [m]
+    # the closed-loop dynamics hold between the fitted states
+    for k in range(n - 1):
+        m, b = ipc.transition(lengths[k], heading[k])
+        assert np.allclose(track.states[k + 1], m @ track.states[k] + b @ track.desired[k], atol=1e-8)
+    # windows chained at their states fit as well as one window over the clip
+    chained = desired_velocities(*args, window=70, overlap=20)
+    chained_error = np.linalg.norm(com_of(chained.states, lengths) - com, axis=1)
+    assert chained_error.max() < 0.01
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_a_pushed_pendulum_steps_ahead_and_recovers_its_velocity(axis):
+    """A velocity kick of 0.5 m/s: the cart (where the feet go) runs ahead of the COM to catch it,
+    and the LQR brings the velocity back to the desired one."""
+    fps, n = 30.0, 90
+    ipc = IPC(1 / fps, FACING, LATERAL)
+    z = np.zeros(8)
+    z[6 + axis] = 0.5 / 0.95  # lean rate: COM velocity 0.5 m/s, cart at rest
+    heading = np.tile([1.0, 0.0], (n, 1))
+    rolled = ipc.rollout(z, np.zeros((n, 2)), *ipc.transitions(np.full(n, 0.95), heading, np.zeros(n, bool)))
+    cart, com = rolled[:, axis], com_of(rolled, 0.95)[:, axis]
+    assert cart[10] > com[10] > 0  # the step lands beyond the COM, in the push's direction
+    assert abs(rolled[-1, 4 + axis]) < 0.05 * 0.5  # velocity recovered within 3 s
+    assert np.abs(rolled[:, 2 + axis]).max() < 0.3  # lean stays small [rad]
+
+
+def test_carrying_weights_follow_single_and_double_support():
+    left = np.array([1, 1, 1, 1, 0, 0, 0, 1, 1], bool)
+    right = np.array([0, 0, 1, 1, 1, 1, 0, 0, 0], bool)
+    w = carrying_weights(left, right)
+    assert np.all(w[:2] == 1.0) and np.all(w[4:6] == 0.0) and np.all(w[7:] == 1.0)
+    assert 0.0 < w[2] < w[1] and w[3] < w[2]  # double support hands the body over
+    assert w[6] == 0.0  # flight holds the last single support
+
+
+@pytest.fixture(scope="module")
+def demo_cleaner():
+    """The project's walk with a pivot turn and deliberate skate (feet slide 0.2 m/s per m/s)."""
+    return Cleaner(procedural_walk(seconds=4.0), CleanSettings())
+
+
+def test_leg_ik_reaches_moved_feet_and_leaves_the_rest(demo_cleaner):
+    ch, ref = demo_cleaner.character, demo_cleaner.reference
+    model = ch.model
+    feet = {side: ch.segment(f"{side}_foot").frame_id for side in ("left", "right")}
+    hips = {side: model.getJointId(f"{side}_hip") for side in ("left", "right")}
+    ik = LegIK(model, feet, hips, orientation_weight=0.05, damping=0.005, iterations=10)
+    q0 = ref.q[40]
+    targets = ik.placements(q0)
+    targets["left"].translation += np.array([0.04, 0.03, 0.02])
+    targets["right"].translation += np.array([-0.03, -0.02, 0.0])
+    q = ik.solve(q0, targets)
+    reached = ik.placements(q)
+    for side in feet:
+        assert np.linalg.norm(reached[side].translation - targets[side].translation) < 1e-3
+        assert np.linalg.norm(pin.log3(reached[side].rotation.T @ targets[side].rotation)) < 0.1
+    moved = np.flatnonzero(np.abs(pin.difference(model, q0, q)) > 1e-12)
+    legs = np.concatenate([ik.columns[side] for side in feet])
+    assert set(moved) <= set(legs)  # pelvis, spine and arms untouched
+
+
+def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
+    """The mocap's planted feet slide; the planned ones must not (the pivot point holds still)."""
+    sim = demo_cleaner.simulation
+    planner = sim.planner
+    n = demo_cleaner.reference.n_frames
+    model = demo_cleaner.character.model
+    data = model.createData()
+    plans, checked = [], 0
+    for _ in range(n):
+        sim.advance(1)
+        plans.append(planner.current()[0].copy())  # the plan of the next frame
+    for i, side in enumerate(("left", "right")):
+        down = planner.foot_down[side]
+        starts = np.flatnonzero(np.diff(down.astype(int)) == 1) + 1
+        for start in starts:
+            stop = start + np.argmin(down[start:]) if not down[start:].all() else n
+            if stop - start < 6 or start < 2 or any(start - 2 <= r <= stop for r in sim.result.resynced):
+                continue  # a re-sync restarts the plan from the mocap
+            turn = planner.feet_ref[side][start].rotation.T @ planner.feet_ref[side][stop - 1].rotation
+            if np.linalg.norm(pin.log3(turn)) > np.radians(20):
+                continue  # the pivot turn: see test_pivot_turn_stance_follows_the_mocap_at_the_slide_cap
+            frames = range(start + 1, stop - 1)
+            pivot = planner.pivots_ref[frames, i]
+            k = planner.record.pivot[frames, i]  # the held pivot per frame
+            held = []
+            for f, kk in zip(frames, k, strict=True):
+                point = planner._pivots[side][kk]
+                pin.forwardKinematics(model, data, plans[f - 1])
+                held.append(data.oMi[point.joint].act(point.local)[:2])
+            same = k[1:] == k[:-1]  # the same pivot from one frame to the next
+            held_steps = np.linalg.norm(np.diff(np.array(held), axis=0), axis=1)[same]
+            mocap_steps = np.linalg.norm(np.diff(pivot[np.arange(len(k)), k, :2], axis=0), axis=1)[same]
+            if mocap_steps.sum() < 0.02:
+                continue
+            checked += 1
+            assert np.median(held_steps) < 5e-4, (side, start)  # [m per frame]
+            assert held_steps.sum() < mocap_steps.sum() / 2, (side, start)
+    assert checked >= 3  # stances where the mocap skates more than 2 cm
+
+
+def test_planner_switch_chooses_pure_tracking():
+    motion = procedural_walk(seconds=1.0)
+    off = Cleaner(motion, CleanSettings(planner=None))
+    on = Cleaner(motion, CleanSettings())
+    assert off.simulation.planner is None and on.simulation.planner is not None
+    for cleaner in (off, on):
+        cleaner.advance(20)
+    assert not np.allclose(off.simulation.q, on.simulation.q)
+
+
+@pytest.mark.parametrize("clip", ["bandai_1_walk_normal_001.bvh", "bandai_2_walk-turn-left_normal_001.bvh"])
+def test_walks_run_without_resyncs_with_the_planner(clip):
+    bpy_io = pytest.importorskip("foot_contact_physics.addon.scene_import")
+    path = MOCAP_DIR / clip
+    if not path.is_file():
+        pytest.skip(f"mocap clip not found: {path}")
+    from foot_contact_physics.addon.action_io import read_motion
+
+    cleaner = Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings())
+    cleaner.advance(cleaner.reference.n_frames)
+    result = cleaner.simulation.result
+    assert result.resynced == [] and result.falls == [] and result.failed == []
+    landings = cleaner.simulation.planner.record.landings
+    assert len(landings) >= 3
+
+
+def test_pivot_turn_stance_follows_the_mocap_at_the_slide_cap(demo_cleaner):
+    """Known gap: in the pivot turn the mocap turns the foot about its ball while its heel is lower,
+    so the heel is held and the target is dragged at the planner's slide cap (max_slide_speed)."""
+    sim, planner = demo_cleaner.simulation, demo_cleaner.simulation.planner
+    sim.advance(demo_cleaner.reference.n_frames)
+    fps, cap = demo_cleaner.reference.fps, planner.settings["max_slide_speed"]
+    change = np.linalg.norm(np.diff(planner.record.foot_shift, axis=0), axis=2) * fps  # [m/s]
+    stance = np.stack([planner.foot_down[s][1:] & planner.foot_down[s][:-1] for s in ("left", "right")], 1)
+    resynced = np.zeros(len(change), bool)
+    for f in sim.result.resynced:  # the plan restarts from the mocap there
+        resynced[max(f - 2, 0) : f + 2] = True
+    assert change[stance & ~resynced[:, None]].max() <= cap + 1e-9
+
+
+def pushed_walk(planner: str | None, impulse: float):
+    """The straight walk pushed `impulse` [N s] to the left as its left foot lifts (after 1 s);
+    the simulation run 1 s on, the push frame, and the re-synced frames from then on."""
+    motion = procedural_walk(seconds=4.0, turn_deg=0.0, skate=0.0, sink=0.0)
+    cleaner = Cleaner(motion, CleanSettings(planner=planner))
+    down = cleaner.schedule.foot("left").active
+    frame = int(np.flatnonzero(down[29:-1] & ~down[30:])[0]) + 30
+    q = cleaner.reference.q
+    forward = q[frame + 5, :2] - q[frame - 5, :2]
+    left = np.array([-forward[1], forward[0], 0.0]) / np.linalg.norm(forward)
+    sim = cleaner.simulation
+    sim.advance(frame)
+    if impulse:
+        sim.push(impulse * left)
+    sim.advance(int(motion.fps))
+    return sim, frame, left, {f for f in sim.result.resynced if f >= frame}
+
+
+def test_a_sideways_push_is_caught_by_an_adjusted_step():
+    """40 N s to the left (70 kg: 0.57 m/s): with the planner the left foot lands further left and
+    the walk goes on (no more re-syncs than unpushed); pure tracking falls."""
+    sim, frame, left, resynced = pushed_walk("default", 40.0)
+    assert len(resynced) <= len(pushed_walk("default", 0.0)[3])  # the push costs no fall
+    landing = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
+    shift = sim.planner.record.foot_shift[landing["frame"], 0]
+    assert shift @ left[:2] > 0.05  # the step moved more than 5 cm the way of the push
+    assert len(pushed_walk(None, 40.0)[3]) > len(pushed_walk(None, 0.0)[3])  # pure tracking falls
