@@ -2,7 +2,7 @@
 
     uv run --no-sync python bench/bench_quality.py [--clips DIR] [--judge PATH]
     uv run --no-sync python bench/bench_quality.py --cleaned [--cases case1 case2 ...] [--out DIR]
-        [--only-clips NAME ...]
+        [--only-clips NAME ...] [--no-planner]
 
 Without --cleaned, per source clip, columns:
 - ours: `core.metrics.motion_metrics` on the reference q_ref with its contact schedule (foot-plate
@@ -88,7 +88,7 @@ def clip_table(name: str, ours: dict, raw: dict, judge: dict, seconds: float) ->
 
 
 def clean_cases(
-    clip: Path, cases: list[str], out_dir: Path, plots: Path | None = None
+    clip: Path, cases: list[str], out_dir: Path, plots: Path | None = None, planner: str | None = "default"
 ) -> dict[str, tuple[Path, int, float]]:
     """Per case: the cleaned BVH written into `out_dir`, its re-synced frames and the wall seconds
     (clean and export). With `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png."""
@@ -100,7 +100,8 @@ def clean_cases(
     done = {}
     for case in cases:
         start = time.perf_counter()
-        result = clean_motion(motion, CleanSettings(case=case), segment_inertias=inertias)
+        settings = CleanSettings(case=case, planner=planner)
+        result = clean_motion(motion, settings, segment_inertias=inertias)
         path = out_dir / f"{clip.stem}.{case}.bvh"
         export_bvh(result.motion, modes, path, source_channel_layout(clip))
         done[case] = (path, len(result.simulation.resynced), time.perf_counter() - start)
@@ -142,7 +143,8 @@ def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
         sources = {clip.name: pool.submit(run_judge, args.judge, clip) for clip in clips}
         judged = {}
         for clip in clips:
-            cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots)
+            planner = None if args.no_planner else "default"
+            cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots, planner)
             for case, (path, resyncs, seconds) in cleaned.items():
                 judged[clip.name, case] = (pool.submit(run_judge, args.judge, clip, path), resyncs, seconds)
         for case in args.cases:
@@ -171,6 +173,7 @@ def main() -> None:
     parser.add_argument("--only-clips", nargs="*", default=[], help="clips for the cases after the first")
     parser.add_argument("--out", type=Path, help="where the cleaned BVH files go (default: a temp dir)")
     parser.add_argument("--plots", type=Path, help="with --cleaned: write each clean's report figures here")
+    parser.add_argument("--no-planner", action="store_true", help="with --cleaned: pure tracking")
     args = parser.parse_args()
     clips = sorted(args.clips.glob("*.bvh"))
     if not clips:

@@ -8,8 +8,10 @@ Segments. Each body of the model is a *segment*: a joint bone (its head is the j
 pose frame is the body frame) and the bones folded into it (extra spine and neck bones, twist,
 share, finger, toe-digit and face bones), each held at its mean pose over the clip. A bone belongs
 to the segment of its nearest ancestor joint bone; ancestors of the pelvis belong to none (the free
-flyer carries their motion). Joints: free flyer at the pelvis; universal (2-DOF) lower back and
-neck; hinges at the knees, ankles and toes; spherical elsewhere: 46 DOF with clavicles and toes.
+flyer carries their motion). Joints: free flyer at the pelvis; universal (2-DOF) lower back, neck
+and ankles (the ankle's two principal axes over the clip: a hinge ankle turned the mocap's foot
+bones enough to read as skate); hinges at the knees and toes; spherical elsewhere: 48 DOF with
+clavicles and toes.
 
 Joint frames come from the clip. A joint's zero is its segment's mean rotation relative to the
 parent over the clip (so the neutral configuration is the clip's average pose); its axes are the
@@ -73,7 +75,7 @@ SIDES = ("left", "right")
 _LEG = (
     ("thigh", "thigh", "hip", "spherical"),
     ("shin", "shin", "knee", "hinge"),
-    ("foot", "foot", "ankle", "hinge"),
+    ("foot", "foot", "ankle", "universal"),
 )
 _ARM = (
     ("upper_arm", "upper_arm", "shoulder", "spherical"),

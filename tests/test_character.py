@@ -57,7 +57,8 @@ def test_dof_is_within_budget_for_every_rig(clips):
         assert 40 <= character.dof <= 50, f"{name}: {character.dof} DOF"
         kinds = {s.joint: s.kind for s in character.segments}
         assert kinds["root"] == "free" and kinds["lower_back"] == kinds["neck"] == "universal"
-        assert {kinds[f"{side}_{j}"] for side in ("left", "right") for j in ("knee", "ankle")} == {"hinge"}
+        assert {kinds[f"{side}_knee"] for side in ("left", "right")} == {"hinge"}
+        assert {kinds[f"{side}_ankle"] for side in ("left", "right")} == {"universal"}
 
 
 def test_units_are_detected_from_the_skeleton_size(clips):
@@ -223,7 +224,7 @@ def test_procedural_walk_builds_without_mocap():
     character = build_character(
         motion, detect_rig(motion.skeleton), settings={"foot": {"sole_below_ball": SOLE}}
     )
-    assert character.dof == 46 and character.scale == 1.0
+    assert character.dof == 48 and character.scale == 1.0
     assert abs(sum(i.mass for i in character.model.inertias) - 70.0) < 1e-9
     assert abs(character.ground_height) < 0.01
 
@@ -243,7 +244,7 @@ def test_a_rig_without_toes_or_clavicles_folds_them_in():
     for roles in (rig.left, rig.right):
         del roles["toe"], roles["clavicle"]
     character = build_character(motion, rig)
-    assert character.dof == 46 - 2 - 6
+    assert character.dof == 48 - 2 - 6
     assert character.bone_map["LeftToeBase"].segment == "left_foot"
     assert character.bone_map["LeftShoulder"].segment == "torso"
     plate = character.feet["left"]

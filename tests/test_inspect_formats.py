@@ -78,7 +78,7 @@ def test_fbx_and_blend_inspect_like_the_source(tmp_path):
     )
     from_blend = inspect_file(blend).report()
     from_fbx = inspect_file(fbx).report()
-    assert from_blend["dof"] == from_fbx["dof"] == 46
+    assert from_blend["dof"] == from_fbx["dof"] == 48
     assert from_blend["rig"]["left_foot"] == "LeftFoot" and from_fbx["rig"]["left_foot"] == "LeftFoot"
     assert from_fbx["stature_m"] == pytest.approx(from_blend["stature_m"], rel=0.01)
     assert from_fbx["clip"]["frame_rate_warning"] is None

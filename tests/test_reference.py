@@ -50,8 +50,8 @@ def clips():
 def test_projection_residuals_per_joint(clips):
     """Prints, per clip and joint, the projection residual [deg] and the distance [mm] from each
     joint of the model at q_ref to the mocap's. Spherical joints and the free flyer follow exactly;
-    knees are near-perfect hinges; the ankles' inversion and axial turn are what a 1-DOF ankle
-    gives up; the arms inherit the trunk's (2-DOF lower back, folded spine) position error."""
+    knees are near-perfect hinges; the ankles' axial turn is what a 2-DOF ankle gives up; the arms
+    inherit the trunk's (2-DOF lower back, folded spine) position error."""
     lines = ["", f"{'joint':22s}" + "".join(f"{n.removesuffix('.bvh')[:21]:>23s}" for n in clips)]
     lines.append(f"{'':22s}" + "".join(f"{'deg mean/max   mm max':>23s}" for _ in clips))
     per_clip = {}
