@@ -176,6 +176,9 @@ def report_line(name: str, r: Mapping) -> str:
     ]
     if r.get("relaxed", 0):
         recovered.append(f"{r['relaxed']} relaxed{frame_list(frames['relaxed'])}")
+    floor = list(r.get("floor_frames", ()))
+    if floor:  # lying or sitting: not modelled, the source's keys stay
+        recovered.append(f"{len(floor)} on the floor kept as they were{frame_list(floor)}")
     return (
         f"'{name}': frames {r['first']}-{r['last']} in {r['seconds']:.1f} s, {', '.join(recovered)}; skate "
         f"{r['skate_before']:.1f} -> {r['skate_after']:.1f} mm, penetration "
@@ -285,6 +288,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         "fall_frames": report["fall_frames"],
         "failed_frames": report["failed_frames"],
         "relaxed_frames": sorted(int(f) for f in report["relaxed_frames"]),
+        "floor_frames": report["floor_frames"],
         **{
             f"{key}_{when}": float(values[f"{key}_{unit}"])
             for key, unit in (("skate", "mm"), ("penetrate", "mm"), ("zmp_out", "pct"))

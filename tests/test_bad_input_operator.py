@@ -14,6 +14,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from test_input_checks import lying  # noqa: E402
 from test_rig import skeleton_of, without  # noqa: E402
 from test_ui_operator import ESC, TIMER, data_state  # noqa: E402
 
@@ -461,3 +462,14 @@ def test_solver_iteration_limit_is_recovered_and_reported_per_frame(walk, capfd,
     assert frames["failed"] == list(range(1, 46)) and frames["resynced"] == frames["failed"]
     assert "45 re-synced at 1-45 (0 falls, 45 failed solves at 1-45)" in line
     assert physics_of(walk)["foot_contact_report"]["last"] == 45  # baked all the same
+
+
+def test_frames_lying_on_the_floor_keep_the_source_and_are_named(scene, walk_motion, capfd):
+    """Contacts other than the feet are not modelled: those frames are not simulated (the core keeps
+    the source's keys there, see test_input_checks) and the report line and stored report name them."""
+    down = lying(walk_motion, range(20, 31))
+    obj = keyed(down.skeleton, down, "Lying")
+    line = info_line(capfd)
+    assert "11 on the floor kept as they were at 21-31" in line
+    report = physics_of(obj)["foot_contact_report"]
+    assert list(report["floor_frames"]) == list(range(21, 32))

@@ -14,7 +14,6 @@ from foot_contact_physics.core.input_checks import (
     floor_frames,
     input_report,
     min_frames,
-    pass_through,
 )
 from foot_contact_physics.core.motion import Motion, Skeleton, quaternions_from_matrices
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
@@ -338,7 +337,8 @@ def test_frames_on_the_floor_pass_through_unchanged_and_are_reported(walk):
     report = input_report(down, result)
     assert report["floor_frames"] == list(range(21, 32))
     assert any(n.startswith("the body lies or sits on the floor on frames 21-31:") for n in report["notes"])
-    out = pass_through(down, result.motion, report["floor_frames"])
+    assert result.report(metrics=False)["floor_frames"] == list(range(21, 32))  # not simulated
+    out = result.motion  # the pipeline puts the source back there
     assert same(down, before)
     k = slice(20, 31)
     assert np.array_equal(out.locations[k], down.locations[k])
