@@ -27,7 +27,6 @@ from .metrics import before_after, motion_series, tracking_series
 from .motion import Motion
 from .pose_from_model import motion_from_configurations
 from .reference import Reference, build_reference
-from .rig import detect_rig
 from .simulate import (
     Simulation,
     SimulationResult,
@@ -114,7 +113,7 @@ class Cleaner:
     """The pipeline for one motion, resumable: `advance(n)` simulates n more frames."""
 
     def __init__(self, motion: Motion, settings: CleanSettings | None = None, segment_inertias=None) -> None:
-        check_motion(motion, settings)  # one clear line for a clip that cannot be cleaned
+        rig = check_motion(motion, settings)  # one clear line for a clip that cannot be cleaned
         self.settings = s = settings or CleanSettings()
         self.source = motion
         self.seconds: dict[str, float] = {}
@@ -122,7 +121,6 @@ class Cleaner:
         first, last = _frame_span(motion, s.frames)
         self.first_frame = first
         clip = _slice(motion, first, last)
-        rig = detect_rig(motion.skeleton, rig_map=s.rig_map, pose=motion.pose_matrices()[0])
         self.character = build_character(
             clip, rig, total_mass=s.total_mass, settings=s.character, segment_inertias=segment_inertias
         )
