@@ -4,17 +4,17 @@ Preprocessing: the reference centre of mass (Pinocchio) and the IPC that follows
 (`core.ipc.desired_velocities`), with the pendulum length from the COM height and the facing
 direction from the hips.
 
-Online, at each mocap frame f, from the simulated state: the deviation of the simulated COM from
-the IPC's (position and velocity, world horizontal [m, m/s]) is rolled out over a short horizon
-under the LQR controllers (ballistic where the schedule has no foot down). What the IPC does is
-what the character should do:
-- the pelvis of the reference is moved by the rolled-out COM deviation (so the tracking QP follows
-  the balance controller, not the mocap's unreachable root);
+Online, at each mocap frame f, from the simulated state: the IPC's deviation from its track (its
+cart running on from the last frame's prediction, its pendulum leaning as the simulated COM
+deviates; world horizontal [m, m/s]) is rolled out over a short horizon under the LQR controllers
+(ballistic where the schedule has no foot down). What the IPC does is what the character should do:
 - a swinging foot lands where the cart is predicted to be at its touchdown, shifted from the mocap's
-  footprint by the cart's predicted deviation (clamped to `max_step_shift`); the shift blends in over
-  the swing;
-- a planted foot stays where it touched down: the lower of its toe and heel points (the pivot) is
-  held in place while the mocap's foot turns about it, so skating is removed from the reference;
+  footprint by the cart's predicted deviation (small ones left to the tracking, large ones clamped
+  to `max_step_shift`); the shift blends in over the swing, and the foot is kept off the floor;
+- a planted foot stays where it touched down: the slower of its toe and heel points in the mocap
+  (the pivot) is held in place while the mocap's foot turns about it, so skating is removed from
+  the reference;
+- the pelvis follows its stance foot's shift by the share `root_follow` (0: the mocap's pelvis);
 - the legs reach these foot targets by damped least-squares IK (`core.leg_ik`).
 The result is the configuration (and velocity) that the QP tracks at frame f + 1.
 """
@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from .character import Character
-from .ipc import IPC, LQRWeights, com_of, com_velocity_of, desired_velocities
+from .ipc import IPC, LQRWeights, com_of, com_velocity_of, desired_velocities, state_from_com
 from .leg_ik import LegIK
 from .presets import Field, load_preset, preset_path
 from .reference import Reference
@@ -90,6 +90,8 @@ class BalancePlanner:
         self.model, self.data = model, model.createData()
         n = reference.n_frames
         self.foot_down = {side: np.asarray(foot_down[side], dtype=bool) for side in SIDES}
+        self._last_down = {side: _last_true(self.foot_down[side]) for side in SIDES}
+        self._next_down = {side: _next_true(self.foot_down[side]) for side in SIDES}
         self.flight = ~(self.foot_down["left"] | self.foot_down["right"])
         self.ik = LegIK(
             model,
@@ -117,7 +119,7 @@ class BalancePlanner:
         self.horizon = max(1, round(s["horizon"] * reference.fps))
         self.carry = carrying_weights(self.foot_down["left"], self.foot_down["right"])
         self.record = PlanRecord(np.zeros((n, 2)), np.zeros((n, 2, 2)), np.full((n, 2), -1))
-        self.reset(0, reference.q[0], reference.v[0])
+        self.reset(0)
 
     # --- preprocessing ----------------------------------------------------------------------
 
@@ -149,10 +151,9 @@ class BalancePlanner:
 
     # --- online -----------------------------------------------------------------------------
 
-    def reset(self, f: int, q: np.ndarray, v: np.ndarray) -> None:
+    def reset(self, f: int) -> None:
         """Start again at frame f (after a re-sync): the plan equals the reference there."""
         self._q_plan, self._v_plan = self.reference.q[f].copy(), self.reference.v[f].copy()
-        self._frame = f
         self._shift = {side: np.zeros(2) for side in SIDES}  # current foot target shift
         self._lift = {side: np.zeros(2) for side in SIDES}  # shift when the foot left the ground
         self._anchor = {side: None for side in SIDES}  # (pivot index, world xy) of a planted foot
@@ -173,25 +174,19 @@ class BalancePlanner:
         track, length = self.track.states, self.lengths[f]
         # the IPC's deviation from its track: its cart (where the feet go) runs on from the last
         # frame's prediction; its pendulum leans and turns as the simulated COM deviates
-        cart, cart_v = self._cart
-        delta = np.zeros(8)
-        delta[0:2], delta[4:6] = cart, cart_v
-        delta[2:4] = (com[:2] - com_of(track[f], length) - cart) / length
-        delta[6:8] = (com_v[:2] - com_velocity_of(track[f], length) - cart_v) / length
+        offset = com[:2] - com_of(track[f], length)
+        delta = state_from_com(offset, com_v[:2] - com_velocity_of(track[f], length), *self._cart, length)
         stop = min(ref.n_frames, f + 1 + self.horizon)
         span = slice(f, stop - 1)
-        desired = self.track.desired[span] - self.settings["position_gain"] * (
-            com[:2] - com_of(track[f], length)
-        )
+        desired = self.track.desired[span] - self.settings["position_gain"] * offset
         rolled = self.ipc.rollout(track[f] + delta, desired, self._steps[0][span], self._steps[1][span])
         deviation = rolled[: stop - f] - track[f:stop]  # (H + 1, 8): deviation of the IPC from its track
         step = deviation[min(1, len(deviation) - 1)]
         self._cart = (step[0:2].copy(), step[4:6].copy())
 
         targets = {}
-        pin.framesForwardKinematics(m, d, q)
         for i, side in enumerate(SIDES):
-            shift = self._foot_shift(side, i, f, nxt, deviation, q)
+            shift = self._foot_shift(side, i, f, nxt, deviation)
             self._shift[side] = shift
             self.record.foot_shift[nxt, i] = shift
             target = self.feet_ref[side][nxt].copy()
@@ -221,19 +216,16 @@ class BalancePlanner:
     def _lift_height(self, side: str, i: int, f: int) -> float:
         """Upward shift [m] of a swinging foot whose mocap sole comes within `swing_clearance` of the
         ground before its scheduled touchdown (it would hit the floor and drag), ramped in and out."""
-        down = self.foot_down[side]
-        if down[f]:
+        if self.foot_down[side][f]:
             return 0.0
-        lifted, landing = _last_true(down, f), _next_true(down, f)
+        lifted, landing = self._last_down[side][f], self._next_down[side][f]
         ramp = max(1.0, self.settings["clearance_ramp"] * self.reference.fps)
-        since = np.inf if lifted is None else f - lifted
-        until = np.inf if landing is None else landing - f
+        since = np.inf if lifted < 0 else f - lifted
+        until = np.inf if landing < 0 else landing - f
         envelope = min(1.0, since / ramp, until / ramp)
         return envelope * max(0.0, self.settings["swing_clearance"] - self.sole_height[f, i])
 
-    def _foot_shift(
-        self, side: str, i: int, f: int, nxt: int, deviation: np.ndarray, q: np.ndarray
-    ) -> np.ndarray:
+    def _foot_shift(self, side: str, i: int, f: int, nxt: int, deviation: np.ndarray) -> np.ndarray:
         """Horizontal shift (2,) [m] of the foot target at frame `nxt` from the mocap's foot."""
         down = self.foot_down[side]
         if down[nxt]:
@@ -262,10 +254,9 @@ class BalancePlanner:
         if self._anchor[side] is not None:  # lift-off
             self._lift[side] = self._shift[side].copy()
             self._anchor[side] = None
-        touchdown = _next_true(down, nxt)
-        if touchdown is None:
+        touchdown, lift = self._next_down[side][nxt], self._last_down[side][nxt]
+        if touchdown < 0:
             return self._lift[side]
-        lift = _last_true(down, nxt)
         ahead = min(touchdown - f, len(deviation) - 1)
         landing = deviation[ahead, 0:2]  # the IPC cart's predicted deviation at touchdown
         size, band = np.linalg.norm(landing), self.settings["step_deadband"]
@@ -274,7 +265,7 @@ class BalancePlanner:
         limit = self.settings["max_step_shift"]
         if np.linalg.norm(step) > limit:
             step *= limit / np.linalg.norm(step)
-        start = -1 if lift is None else lift
+        start = lift  # -1 when the foot was never down
         phase = np.clip((nxt - start) / max(touchdown - start, 1), 0.0, 1.0)
         return self._lift[side] + step * phase * phase * (3.0 - 2.0 * phase)
 
@@ -299,11 +290,13 @@ def carrying_weights(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     return w
 
 
-def _next_true(mask: np.ndarray, f: int) -> int | None:
-    hits = np.flatnonzero(mask[f:])
-    return int(f + hits[0]) if len(hits) else None
+def _next_true(mask: np.ndarray) -> np.ndarray:
+    """(F,) per frame the first frame at or after it where `mask` is True, -1 where none is."""
+    n = len(mask)
+    first = np.minimum.accumulate(np.where(mask, np.arange(n), n)[::-1])[::-1]
+    return np.where(first < n, first, -1)
 
 
-def _last_true(mask: np.ndarray, f: int) -> int | None:
-    hits = np.flatnonzero(mask[: f + 1])
-    return int(hits[-1]) if len(hits) else None
+def _last_true(mask: np.ndarray) -> np.ndarray:
+    """(F,) per frame the last frame at or before it where `mask` is True, -1 where none is."""
+    return np.maximum.accumulate(np.where(mask, np.arange(len(mask)), -1))

@@ -49,10 +49,10 @@ def _gain(length: float, dt: float, weights: LQRWeights) -> np.ndarray:
 
 
 def error_model(length: float) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous (A, B) of one axis' error state (theta, x' - x'_d, theta') with input u."""
-    a = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [GRAVITY / length, 0.0, 0.0]])
-    b = np.array([[0.0], [1.0], [-1.0 / length]])
-    return a, b
+    """Continuous (A, B) of one axis' error state (theta, x' - x'_d, theta') with input u: the
+    axis model without the cart position, which the dynamics do not depend on."""
+    a, b = _axis_model(length)
+    return a[1:, 1:], b[1:]
 
 
 def zero_order_hold(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -66,11 +66,12 @@ def zero_order_hold(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray
 
 def lqr_gain(length: float, dt: float, weights: LQRWeights) -> np.ndarray:
     """(1, 3) gain of one axis for a pendulum of `length` [m] at time step `dt` [s]."""
-    return _gain(_length_key(length), float(dt), weights)
+    return _gain(float(_length_key(length)), float(dt), weights)
 
 
-def _length_key(length: float) -> float:
-    return max(_LENGTH_STEP, round(float(length) / _LENGTH_STEP) * _LENGTH_STEP)
+def _length_key(length: float | np.ndarray) -> np.ndarray:
+    """Lengths [m] rounded to the cache step (at least one step)."""
+    return np.maximum(_LENGTH_STEP, np.round(np.asarray(length, dtype=float) / _LENGTH_STEP) * _LENGTH_STEP)
 
 
 @lru_cache(maxsize=512)
@@ -93,7 +94,7 @@ class IPC:
         """Closed-loop steps z+ = M z + N x'_d per frame: M (F, 8, 8), N (F, 8, 2), for pendulum
         lengths (F,) [m], facing directions (F, 2) (world) and flight flags (F,) (a ballistic step:
         cart and pendulum move on at constant velocity, lean unchanged)."""
-        keys = np.maximum(_LENGTH_STEP, np.round(np.asarray(lengths, float) / _LENGTH_STEP) * _LENGTH_STEP)
+        keys = _length_key(lengths)
         unique, index = np.unique(keys, return_inverse=True)
         ad = np.stack([_open_loop(float(k), self.dt)[0] for k in unique])[index]
         bd = np.stack([_open_loop(float(k), self.dt)[1] for k in unique])[index]

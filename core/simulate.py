@@ -170,7 +170,7 @@ class Simulation:
             self.qp.reset(self.q, self.v, self.active[last])
             self._fallen_for = 0
             if self.planner is not None:
-                self.planner.reset(last, self.q, self.v)
+                self.planner.reset(last)
             self.frame += 1
             return
         r.q[f], r.v[f] = self.q, self.v
@@ -239,7 +239,7 @@ class Simulation:
         self.qp.reset(self.q, self.v, self.active[f])
         self._fallen_for = 0
         if self.planner is not None:
-            self.planner.reset(f, self.q, self.v)
+            self.planner.reset(f)
 
 
 def simulate(
