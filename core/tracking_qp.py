@@ -340,17 +340,26 @@ class TrackingQP:
         return rows * sw[:, None], sw * (a_des - drift)
 
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
-        """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure, or
-        at once without the groups named in `drop`."""
-        self.solver.update(
-            Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=self.l, u=self.u
-        )
-        res = self.solver.solve()
-        iterations, relaxed = res.iterations, ()
+        """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure. The
+        groups named in `drop` are relaxed from the start."""
+        groups = [
+            (name, rows)
+            for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound))
+            if len(rows)
+        ]
         l, u = self.l.copy(), self.u.copy()
         self._bounds_used = (l, u)
-        for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound)):
-            if len(rows) == 0 or (res.solved and name not in drop):
+        relaxed = tuple(name for name, _ in groups if name in drop)
+        for name, rows in groups:
+            if name in relaxed:
+                l[rows], u[rows] = -INFINITY, INFINITY
+        self.solver.update(
+            Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=l, u=u
+        )
+        res = self.solver.solve()
+        iterations = res.iterations
+        for name, rows in groups:
+            if res.solved or name in relaxed:
                 continue
             l[rows], u[rows] = -INFINITY, INFINITY
             self.solver.update(l=l, u=u)
