@@ -25,7 +25,7 @@ import bpy
 import numpy as np
 
 from ..core.clip_stats import clip_stats
-from ..core.contact_schedule import spans
+from ..core.contact_schedule import frame_runs
 from ..core.inspection import foot_points, frame_trajectories
 from ..core.motion import Motion
 from ..core.pipeline import FOOT_SIDES, Cleaner, CleanResult, CleanSettings
@@ -190,12 +190,9 @@ def report_line(name: str, r: Mapping) -> str:
 def frame_list(frames: Sequence[int], most: int = 6) -> str:
     """' at 3, 7-9, 12' for frame numbers (runs of consecutive frames as ranges, at most `most` of
     them, then how many more frames); '' for none."""
-    if not len(frames):
+    runs = frame_runs(frames)
+    if not runs:
         return ""
-    first = min(frames)
-    mask = np.zeros(max(frames) - first + 1, dtype=bool)
-    mask[np.asarray(frames, dtype=int) - first] = True
-    runs = [(first + a, first + b - 1) for a, b in spans(mask)]  # inclusive frame numbers
     shown = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:most]]
     rest = sum(b - a + 1 for a, b in runs[most:])
     return " at " + ", ".join(shown) + (f" and {rest} more" if rest else "")

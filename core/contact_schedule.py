@@ -140,6 +140,15 @@ def _clean_spans(down: np.ndarray, min_contact: int, min_gap: int) -> np.ndarray
     return out
 
 
+def frame_runs(frames) -> list[tuple[int, int]]:
+    """Runs of consecutive frame numbers in `frames` (any order), as inclusive (first, last) pairs."""
+    f = np.unique(np.asarray(list(frames), dtype=int))
+    if not len(f):
+        return []
+    breaks = np.flatnonzero(np.diff(f) > 1)
+    return list(zip(np.r_[f[0], f[breaks + 1]].tolist(), np.r_[f[breaks], f[-1]].tolist(), strict=True))
+
+
 def spans(mask: np.ndarray) -> list[tuple[int, int]]:
     """Runs of True in a (F,) bool array as [start, end) frame pairs."""
     edges = np.diff(np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]]))

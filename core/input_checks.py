@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .character import Character, bone_frames, character_settings
-from .contact_schedule import spans
+from .contact_schedule import frame_runs
 from .motion import Motion
 from .presets import PRESETS_DIR, Field, load_preset
 from .rig import RigMap, detect_rig
@@ -218,11 +218,7 @@ def input_report(source: Motion, result: CleanResult) -> dict[str, Any]:
         )
     floor = floor_frames(character, source)
     if floor:
-        down = np.zeros(source.n_frames, dtype=bool)
-        down[np.asarray(floor) - source.frame_start] = True
-        listed = ", ".join(
-            _frames(source.frame_start + a, source.frame_start + b - 1) for a, b in spans(down)
-        )
+        listed = ", ".join(_frames(a, b) for a, b in frame_runs(floor))
         notes.append(
             f"the body lies or sits on the floor on frames {listed}: contacts other than the feet are "
             "not modelled, so those frames are the source's"

@@ -8,6 +8,7 @@ import pytest
 from foot_contact_physics.core.contact_schedule import (
     ScheduleThresholds,
     detect_contacts,
+    frame_runs,
     load_thresholds,
     spans,
 )
@@ -114,3 +115,8 @@ def test_spans_are_runs_of_true():
     mask = np.array([1, 1, 0, 1, 0, 0, 1], dtype=bool)
     assert spans(mask) == [(0, 2), (3, 4), (6, 7)]
     assert spans(np.zeros(3, dtype=bool)) == []
+
+
+def test_frame_runs_group_consecutive_frame_numbers():
+    assert frame_runs([9, 3, 5, 4, 1, 4]) == [(1, 1), (3, 5), (9, 9)]
+    assert frame_runs([]) == []
