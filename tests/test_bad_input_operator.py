@@ -15,10 +15,9 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from test_input_checks import lying  # noqa: E402
-from test_rig import skeleton_of, without  # noqa: E402
-from test_ui_operator import ESC, TIMER, data_state  # noqa: E402
+from test_rig import quadruped, skeleton_of, without  # noqa: E402
+from test_ui_operator import ESC, TIMER, data_state, registered  # noqa: E402, F401 -- registered: a fixture
 
-import foot_contact_physics  # noqa: E402
 from foot_contact_physics.addon import operators  # noqa: E402
 from foot_contact_physics.addon.action_io import action_fcurves, keys_digest, write_action  # noqa: E402
 from foot_contact_physics.addon.armature_build import build_armature  # noqa: E402
@@ -32,13 +31,6 @@ from foot_contact_physics.core.procedural_walk import procedural_walk  # noqa: E
 pytestmark = pytest.mark.blender_api
 
 SECONDS = 1.5  # of walk: long enough for a stride of each foot, short enough to clean in about a second
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    foot_contact_physics.register()
-    yield
-    foot_contact_physics.unregister()
 
 
 @pytest.fixture
@@ -153,23 +145,6 @@ def test_a_snake_is_refused_naming_the_missing_role(scene, capfd):
     message = error_line(capfd)
     assert message.startswith("missing role 'left_thigh'") and "this skeleton has 0" in message
     assert message.endswith("add a rig map in presets/rigs (or pass rig_map)")
-
-
-def quadruped() -> Skeleton:
-    """Four legs of three bones under a horizontal spine, a neck and head in front (facing -y)."""
-    p = {"pelvis": (0, 0.5, 1.0), "spine": (0, 0, 1.0), "chest": (0, -0.5, 1.0), "neck": (0, -0.8, 1.3)}
-    p |= {"head": (0, -0.9, 1.5), "nose": (0, -1.2, 1.4)}
-    bones = [("pelvis", "spine", -1), ("spine", "chest", 0), ("chest", "neck", 1), ("neck", "head", 2)]
-    bones.append(("head", "nose", 3))
-    for x in (0.2, -0.2):
-        for y, parent in ((0.5, 0), (-0.5, 2)):
-            joints = [(x, y, 1.0), (x, y - 0.05, 0.5), (x, y, 0.1), (x, y - 0.1, 0.0)]
-            keys = [f"{k}{x}{y}" for k in ("hip", "knee", "hock", "hoof")]
-            p |= dict(zip(keys, joints, strict=True))
-            top = len(bones)
-            bones += [(keys[0], keys[1], parent), (keys[1], keys[2], top), (keys[2], keys[3], top + 1)]
-    points = {k: np.array(v, dtype=float) for k, v in p.items()}
-    return skeleton_of([(f"b{i}", parent, points[h], points[t]) for i, (h, t, parent) in enumerate(bones)])
 
 
 def test_a_quadruped_is_refused_as_not_a_humanoid(scene, capfd):

@@ -668,14 +668,9 @@ def test_snake_is_not_a_humanoid():
         detect_rig(skeleton_of(bones))
 
 
-@pytest.mark.parametrize(
-    "tail, message",
-    [
-        (False, "cannot tell the left leg from the right.*quadruped"),
-        (True, "not a humanoid: the legs and the arms meet"),
-    ],
-)
-def test_quadruped_is_not_a_humanoid(tail, message):
+def quadruped(tail: bool = False) -> Skeleton:
+    """Four legs of three bones under a horizontal spine, a neck and head in front (facing -y), and
+    with `tail` a tail from the pelvis."""
     p = {"pelvis": (0, 0.5, 1.0), "spine": (0, 0, 1.0), "chest": (0, -0.5, 1.0), "neck": (0, -0.8, 1.3)}
     p |= {"head": (0, -0.9, 1.5), "nose": (0, -1.2, 1.4), "tail": (0, 1.2, 0.8)}
     bones = [
@@ -694,11 +689,19 @@ def test_quadruped_is_not_a_humanoid(tail, message):
             top = len(bones)
             bones += [(keys[0], keys[1], parent), (keys[1], keys[2], top), (keys[2], keys[3], top + 1)]
     points = {k: np.array(v, dtype=float) for k, v in p.items()}
-    skeleton = skeleton_of(
-        [(f"b{i}", parent, points[h], points[t]) for i, (h, t, parent) in enumerate(bones)]
-    )
+    return skeleton_of([(f"b{i}", parent, points[h], points[t]) for i, (h, t, parent) in enumerate(bones)])
+
+
+@pytest.mark.parametrize(
+    "tail, message",
+    [
+        (False, "cannot tell the left leg from the right.*quadruped"),
+        (True, "not a humanoid: the legs and the arms meet"),
+    ],
+)
+def test_quadruped_is_not_a_humanoid(tail, message):
     with pytest.raises(RigError, match=message):
-        detect_rig(skeleton)
+        detect_rig(quadruped(tail))
 
 
 def without(skeleton: Skeleton, *words: str) -> Skeleton:
