@@ -14,6 +14,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
+from test_input_checks import lying
 
 from foot_contact_physics.addon.action_io import write_action
 from foot_contact_physics.addon.armature_build import build_armature
@@ -21,7 +22,7 @@ from foot_contact_physics.addon.bvh_export import export_bvh
 from foot_contact_physics.addon.cli import main
 from foot_contact_physics.addon.pose_sampling import world_heads
 from foot_contact_physics.addon.scene_import import load_armature
-from foot_contact_physics.core.motion import Motion, Skeleton, quaternions_from_matrices
+from foot_contact_physics.core.motion import Motion, Skeleton
 from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.procedural_walk import procedural_walk
 
@@ -88,22 +89,6 @@ def collapsed(m: Motion, name: str) -> Motion:
     lengths = sk.lengths.copy()
     lengths[b] = 0.0
     return Motion(Skeleton(sk.names, sk.parents, rest, lengths), m.locations, m.rotations, m.scales, m.fps)
-
-
-def lying(m: Motion, frames: range) -> Motion:
-    """`m` with the body laid flat, hips 12 cm above the floor, on the frame indices `frames`."""
-    heads = m.world_heads()
-    basis = m.basis_matrices()
-    rest = m.skeleton.rest[0]
-    locations, rotations = m.locations.copy(), m.rotations.copy()
-    flat = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # 90 degrees about x
-    for f in frames:
-        t = np.eye(4)
-        t[:3, :3] = flat
-        t[:3, 3] = np.array([heads[f, 0, 0], heads[f, 0, 1], 0.12]) - flat @ heads[f, 0]
-        b = np.linalg.inv(rest) @ t @ rest @ basis[f, 0]
-        locations[f, 0], rotations[f, 0] = b[:3, 3], quaternions_from_matrices(b[:3, :3])
-    return Motion(m.skeleton, locations, rotations, m.scales, m.fps, m.frame_start)
 
 
 def write_bvh(path: Path, offsets: list[tuple[float, float, float]], frames: np.ndarray, fps: float) -> None:
