@@ -90,7 +90,7 @@ def code_state() -> str:
 
     def git(*command: str) -> str:
         out = subprocess.run(["git", *command], cwd=root, capture_output=True, text=True, timeout=30)
-        return out.stdout.strip() if out.returncode == 0 else ""
+        return out.stdout.rstrip() if out.returncode == 0 else ""  # porcelain lines start with a space
 
     commit = git("rev-parse", "--short", "HEAD")
     if not commit:
