@@ -104,7 +104,6 @@ class FootContacts:
         self.gen_dirs = np.zeros((self.n_lambda, 3))
         self.force_upper = np.zeros(self.n_lambda)
         self.cone_lower = np.zeros(self.n_rows)
-        self.row_active = np.zeros(self.n_rows, dtype=bool)
 
     def reset(self, kin: PointKinematics, active: np.ndarray) -> None:
         """Start from the schedule `active` (n_points,) bool: activations at once, anchors below."""
@@ -137,9 +136,8 @@ class FootContacts:
         gate = np.minimum(np.maximum((lim.gap_zero - height) * self._inv_gap_band, 0.0), 1.0)
         self.force_upper = np.repeat(self.activation * gate * self.max_force, self.sides)
         # velocity cones; anchors follow points that are off or not touching
-        self.row_active = active[self._row_source]
         pos, vel = kin.position[self.row_point], kin.velocity[self.row_point]
-        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~self.row_active
+        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active[self._row_source]
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
         rate = n * (case.stiffness * (pos - self.anchor) + case.damping * vel) + dn * vel

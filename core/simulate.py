@@ -166,11 +166,7 @@ class Simulation:
         if self.passive[f]:
             r.q[f], r.v[f] = ref.q[f], ref.v[f]
             r.passed.append(f)
-            self.q, self.v = ref.q[last].copy(), ref.v[last].copy()
-            self.qp.reset(self.q, self.v, self.active[last])
-            self._fallen_for = 0
-            if self.planner is not None:
-                self.planner.reset(last)
+            self._restart(last)
             self.frame += 1
             return
         r.q[f], r.v[f] = self.q, self.v
@@ -235,6 +231,10 @@ class Simulation:
 
     def _resync(self, f: int) -> None:
         self.result.resynced.append(self.frame)
+        self._restart(f)
+
+    def _restart(self, f: int) -> None:
+        """Go on from the reference's state at frame f (the QP, the fall count and the plan too)."""
         self.q, self.v = self.reference.q[f].copy(), self.reference.v[f].copy()
         self.qp.reset(self.q, self.v, self.active[f])
         self._fallen_for = 0
