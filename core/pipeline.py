@@ -1,9 +1,10 @@
 """One call from a mocap Motion to its physically simulated version: the whole core pipeline.
 
-    Motion --rig--> RigMap --model--> Character --reference--> q_ref, v_ref, a_ref
-      --schedule--> contacts (detected, then the user's per-foot overrides) --simulate--> q_sim
+    Motion --input checks, rig--> RigMap --model--> Character --reference--> q_ref, v_ref, a_ref
+      --schedule--> contacts (detected, then the user's per-foot overrides)
+      --planner (IPC/LQR footsteps, optional)--simulate--> q_sim
       --pose_from_model--> cleaned Motion (same skeleton; frames outside the range untouched,
-        blended in and out at its edges) + report
+        blended in and out at its edges; frames on the floor the source's) + report
 
 `Cleaner` runs it in chunks of frames so a UI stays responsive and can cancel between chunks;
 `clean_motion` runs it to the end, reporting progress through a plain callable.

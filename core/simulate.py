@@ -1,10 +1,12 @@
 """The simulation loop: the character tracks its reference through the per-step QP.
 
 Per mocap frame f -> f + 1: `substeps` QP steps of dt = 1 / (fps * substeps) [s]; the reference of
-each substep is interpolated on the configuration manifold between frames f and f + 1, and the
-contacts are the schedule's at frame f. Failures are never silent: a step the QP cannot solve even
-relaxed, or a fall (centre of mass too low or root too far from the reference for some frames),
-re-syncs the state to the reference, and every such frame is recorded in the result.
+each substep is interpolated on the configuration manifold between frames f and f + 1 (the mocap's,
+or with a balance planner its plan for those frames), and the contacts are the schedule's at frame
+f. Failures are never silent: a step the QP cannot solve even relaxed, or a fall (centre of mass too
+low or root too far from the tracked root for some frames), re-syncs the state to the reference,
+and every such frame is recorded in the result. Passive frames (lying on the floor) are not
+simulated: the reference passes through and the state starts again from it.
 """
 
 from __future__ import annotations
