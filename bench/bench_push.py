@@ -25,6 +25,7 @@ import numpy as np
 from foot_contact_physics.core.motion import Motion
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk
+from foot_contact_physics.core.simulate import Simulation
 
 
 def walk(clip: str | None) -> Motion:
@@ -39,14 +40,19 @@ def walk(clip: str | None) -> Motion:
 WINDOW = 1.0  # [s] after the push: the recovering steps
 
 
-def resyncs_after(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> set[int]:
-    """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame`."""
+def pushed(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> Simulation:
+    """The clean simulated to `frame`, pushed by `impulse` [N s, world] there, and run the window on."""
     sim = Cleaner(motion, CleanSettings(planner=planner)).simulation
     sim.advance(frame)
     if np.any(impulse):
         sim.push(impulse)
     sim.advance(int(WINDOW * motion.fps))
-    return {f for f in sim.result.resynced if f >= frame}
+    return sim
+
+
+def resyncs_after(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> set[int]:
+    """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame`."""
+    return {f for f in pushed(motion, planner, frame, impulse).result.resynced if f >= frame}
 
 
 def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
@@ -69,7 +75,8 @@ def largest(args: tuple) -> tuple[str, bool, float, bool]:
     survived = [resyncs_after(motion, planner, frame, j * unit) <= baseline for j in IMPULSES]
     failed = [j for j, ok in zip(IMPULSES, survived, strict=True) if not ok]
     below = (min(failed) - 10.0) if failed else float(IMPULSES[-1])
-    return ("sideways" if sideways else "forward", planner is not None, below, bool(survived[3]))
+    at_40 = bool(survived[int(np.flatnonzero(IMPULSES == 40.0)[0])])
+    return ("sideways" if sideways else "forward", planner is not None, below, at_40)
 
 
 def push_frame(motion: Motion) -> int:

@@ -1,11 +1,17 @@
 """The balance planner: IPC and LQR (Riccati, stability, preprocessing fit), leg IK, the planned
 reference (planted feet held, the body carried by its stance foot) and whole clips with it on."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
 import scipy.linalg
 from conftest import MOCAP_DIR
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_push import direction, push_frame, pushed, resyncs_after, walk
 
 from foot_contact_physics.core.footstep_planner import carrying_weights, load_planner_settings
 from foot_contact_physics.core.ipc import (
@@ -201,30 +207,18 @@ def test_pivot_turn_stance_follows_the_mocap_at_the_slide_cap(demo_cleaner):
     assert change[stance & ~resynced[:, None]].max() <= cap + 1e-9
 
 
-def pushed_walk(planner: str | None, impulse: float):
-    """The straight walk pushed `impulse` [N s] to the left as its left foot lifts (after 1 s);
-    the simulation run 1 s on, the push frame, and the re-synced frames from then on."""
-    motion = procedural_walk(seconds=4.0, turn_deg=0.0, skate=0.0, sink=0.0)
-    cleaner = Cleaner(motion, CleanSettings(planner=planner))
-    down = cleaner.schedule.foot("left").active
-    frame = int(np.flatnonzero(down[29:-1] & ~down[30:])[0]) + 30
-    q = cleaner.reference.q
-    forward = q[frame + 5, :2] - q[frame - 5, :2]
-    left = np.array([-forward[1], forward[0], 0.0]) / np.linalg.norm(forward)
-    sim = cleaner.simulation
-    sim.advance(frame)
-    if impulse:
-        sim.push(impulse * left)
-    sim.advance(int(motion.fps))
-    return sim, frame, left, {f for f in sim.result.resynced if f >= frame}
-
-
 def test_a_sideways_push_is_caught_by_an_adjusted_step():
-    """40 N s to the left (70 kg: 0.57 m/s): with the planner the left foot lands further left and
-    the walk goes on (no more re-syncs than unpushed); pure tracking falls."""
-    sim, frame, left, resynced = pushed_walk("default", 40.0)
-    assert len(resynced) <= len(pushed_walk("default", 0.0)[3])  # the push costs no fall
+    """40 N s to the left (70 kg: 0.57 m/s) as the left foot lifts (bench/bench_push.py's test):
+    with the planner the left foot lands further left and no fall is added within a second; pure
+    tracking falls."""
+    motion = walk(None)
+    frame = push_frame(motion)
+    left = direction(motion, frame, sideways=True)
+    sim = pushed(motion, "default", frame, 40.0 * left)
+    resynced = {f for f in sim.result.resynced if f >= frame}
+    assert resynced <= resyncs_after(motion, "default", frame, 0.0 * left)  # the push costs no fall
     landing = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
     shift = sim.planner.record.foot_shift[landing["frame"], 0]
     assert shift @ left[:2] > 0.05  # the step moved more than 5 cm the way of the push
-    assert len(pushed_walk(None, 40.0)[3]) > len(pushed_walk(None, 0.0)[3])  # pure tracking falls
+    pure = resyncs_after(motion, None, frame, 40.0 * left)
+    assert not pure <= resyncs_after(motion, None, frame, 0.0 * left)  # pure tracking falls
