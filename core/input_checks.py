@@ -19,7 +19,7 @@ from .character import Character, bone_frames, character_settings
 from .contact_schedule import frame_runs
 from .motion import Motion
 from .presets import PRESETS_DIR, Field, load_preset
-from .rig import RigMap, detect_rig
+from .rig import CHAIN_LINKS, RigMap, detect_rig
 
 if TYPE_CHECKING:
     from .pipeline import CleanResult
@@ -31,15 +31,6 @@ INPUT_SCHEMA = {
 }
 _CHANNELS = {"locations": "location", "rotations": "rotation", "scales": "scale"}
 _AXES = {"locations": "xyz", "rotations": "wxyz", "scales": "xyz"}
-# (role, next role whose joint ends it) of the bones the character model measures
-_MEASURED = (
-    ("thigh", "shin"),
-    ("shin", "foot"),
-    ("foot", "toe"),
-    ("clavicle", "upper_arm"),
-    ("upper_arm", "forearm"),
-    ("forearm", "hand"),
-)
 
 
 class InputError(ValueError):
@@ -133,7 +124,7 @@ def check_measured_bones(motion: Motion, rig: RigMap) -> None:
     sk, tiny = motion.skeleton, _tiny(motion)
     heads = sk.rest_heads
     for side, roles in (("left", rig.left), ("right", rig.right)):
-        for role, end in _MEASURED:
+        for role, end in CHAIN_LINKS:  # the bones the character model measures
             if role not in roles:
                 continue
             bone = roles[role]

@@ -34,8 +34,9 @@ RIG_MAP_SCHEMA = {
 _LIMBS = {"legs": ("thigh", "shin", "foot"), "arms": ("upper_arm", "forearm", "hand")}  # always there
 _LIMB_ROLES = {"legs": ("thigh", "shin", "foot", "toe"), "arms": ("clavicle", "upper_arm", "forearm", "hand")}
 _FIX = "add a rig map in presets/rigs (or pass rig_map)"
-# (upper, lower) roles of one side: the lower must hang below the upper in the hierarchy
-_CHAIN_LINKS = (
+# (upper, lower) roles of one side: the lower must hang below the upper in the hierarchy, and its
+# joint ends the upper bone
+CHAIN_LINKS = (
     ("thigh", "shin"),
     ("shin", "foot"),
     ("foot", "toe"),
@@ -644,7 +645,7 @@ def _validate(body: _Body, rig: RigMap) -> None:
     name = body.names
     bones = rig.bones()
     for side in SIDES:
-        links = [(f"{side}_{a}", f"{side}_{b}") for a, b in _CHAIN_LINKS] + [("pelvis", f"{side}_thigh")]
+        links = [(f"{side}_{a}", f"{side}_{b}") for a, b in CHAIN_LINKS] + [("pelvis", f"{side}_thigh")]
         links += [("chest", f"{side}_clavicle"), ("chest", f"{side}_upper_arm")]
         for top, low in links:
             if top in bones and low in bones and not _is_below(body, bones[low], bones[top]):

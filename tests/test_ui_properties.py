@@ -16,7 +16,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import foot_contact_physics  # noqa: E402
+from test_ui_operator import registered  # noqa: E402, F401 -- registered: the add-on, a fixture
+
 from foot_contact_physics.addon import panels  # noqa: E402
 from foot_contact_physics.addon.action_io import write_action  # noqa: E402
 from foot_contact_physics.addon.armature_build import build_armature  # noqa: E402
@@ -52,13 +53,6 @@ pytestmark = pytest.mark.blender_api
 UI_FUNCTIONS = bpy.types.UILayout.bl_rna.functions
 UI_PROPERTIES = bpy.types.UILayout.bl_rna.properties
 ICONS = set(UI_FUNCTIONS["label"].parameters["icon"].enum_items.keys())
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    foot_contact_physics.register()
-    yield
-    foot_contact_physics.unregister()
 
 
 @pytest.fixture
