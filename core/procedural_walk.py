@@ -97,6 +97,12 @@ def procedural_walk(
     return motion
 
 
+def turn_window(turn_seconds: float = 0.5, seconds: float = 6.0) -> tuple[float, float]:
+    """Start and end [s] of the pivot turn of `procedural_walk(seconds=..., turn_seconds=...)`."""
+    mid = _Gait.turn_middle(seconds)
+    return mid - turn_seconds / 2, mid + turn_seconds / 2
+
+
 class _Gait:
     """Timing and paths of the walk: heading, pelvis path, footsteps (world, metres, seconds)."""
 
@@ -108,13 +114,18 @@ class _Gait:
 
     def __init__(self, seconds: float, turn_deg: float, turn_seconds: float) -> None:
         # The turn happens in the middle of a stance of the left foot, which pivots on its ball.
-        self.turn_mid = (np.floor(seconds / 2 / self.stride) + self.stance / 2) * self.stride
+        self.turn_mid = self.turn_middle(seconds)
         self.turn = np.deg2rad(turn_deg)
         self.turn_seconds = turn_seconds
         dense = np.linspace(0, seconds + self.stride, 4000)
         forward = np.column_stack([np.sin(self.heading(dense)), -np.cos(self.heading(dense))])
         step = np.gradient(dense)[:, None] * self.speed * self.stride_scale(dense)[:, None] * forward
         self._dense, self._path = dense, np.cumsum(step, axis=0)
+
+    @classmethod
+    def turn_middle(cls, seconds: float) -> float:
+        """[s] the middle of the turn: halfway through a stance of the left foot near the middle."""
+        return float((np.floor(seconds / 2 / cls.stride) + cls.stance / 2) * cls.stride)
 
     def heading(self, t: np.ndarray) -> np.ndarray:
         """Yaw [rad] about +z; 0 faces -y."""

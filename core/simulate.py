@@ -5,7 +5,9 @@ each substep is interpolated on the configuration manifold between frames f and 
 or with a balance planner its plan for those frames), and the contacts are the schedule's at frame
 f. Failures are never silent: a step the QP cannot solve even relaxed, or a fall (centre of mass too
 low or root too far from the tracked root for some frames), re-syncs the state to the reference,
-and every such frame is recorded in the result. Passive frames (lying on the floor) are not
+and every such frame is recorded in the result. Both rewind: the state re-syncs at the frame where
+the body began to drift away (the onset, else at the next frame) and the frames after it are
+simulated again, so that the result holds no falling poses. Passive frames (lying on the floor) are not
 simulated: the reference passes through and the state starts again from it.
 """
 
@@ -33,6 +35,8 @@ SIMULATION_SCHEMA = {
         "height": Field(float, low=0.0),
         "distance": Field(float, low=0.0),
         "frames": Field(int, low=1),
+        "onset_height": Field(float, low=0.0),
+        "onset_distance": Field(float, low=0.0),
     },
     "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
 }
@@ -87,7 +91,7 @@ class SimulationResult:
     eom_residual: np.ndarray  # (F,) largest relative equation-of-motion residual of the frame
     cone_violation: np.ndarray  # (F,) largest velocity-cone shortfall [m/s^2] (<= 0 when met)
     resynced: list[int] = field(default_factory=list)  # frames whose state was reset to the reference
-    falls: list[int] = field(default_factory=list)  # frames where a fall was detected
+    falls: list[int] = field(default_factory=list)  # frames where a fall was detected (after its re-sync)
     failed: list[int] = field(default_factory=list)  # frames with a step the QP could not solve
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
     pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
@@ -144,6 +148,9 @@ class Simulation:
         self.qp.reset(self.q, self.v, self.active[0])
         self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
         self._fallen_for = 0
+        self._onset: int | None = None  # first frame of the current drift away from the reference
+        self._restarted = 0  # the frame the state last started from the reference
+        self._reached = 0  # the furthest frame simulated (a rewind goes back, progress does not)
 
     @property
     def done(self) -> bool:
@@ -151,16 +158,16 @@ class Simulation:
 
     @property
     def progress(self) -> float:
-        return self.frame / self.reference.n_frames
+        return max(self.frame, self._reached) / self.reference.n_frames
 
     def advance(self, frames: int = 1) -> None:
-        """Simulate up to `frames` more mocap frames."""
-        for _ in range(frames):
-            if self.done:
-                return
-            self._frame()
+        """Simulate up to `frames` more mocap frames (and the ones a rewind simulates again)."""
+        goal = max(self.frame, self._reached) + frames
+        while not self.done and max(self.frame, self._reached) < goal:
+            self.step()
 
-    def _frame(self) -> None:
+    def step(self) -> None:
+        """Simulate frame `frame` -> `frame` + 1 (after a rewind `frame` went back: an earlier one)."""
         f, ref, r = self.frame, self.reference, self.result
         substeps = self.settings["substeps"]
         dt = 1.0 / (ref.fps * substeps)
@@ -196,14 +203,15 @@ class Simulation:
                 r.force_positions[f] = self.qp.kin.position[: len(self.layout.force_points)]
             if not step.solved:
                 r.failed.append(f)
-                self._resync(last)
-                break
+                self._rewind(self._onset if self._onset is not None else last)
+                return
             self.q, self.v = semi_implicit_euler(self.model, self.q, self.v, step.qdd, dt)
-        else:
-            if self._fallen(last, q_b):
-                r.falls.append(f)
-                self._resync(last)
+        if self._fallen(last, q_b):
+            r.falls.append(f)
+            self._rewind(self._onset if self._onset is not None else last)
+            return
         self.frame += 1
+        self._reached = max(self._reached, self.frame)
 
     def push(self, impulse: np.ndarray) -> None:
         """An external impulse (3,) [N s, world] at the root (pelvis) origin, now: the velocity
@@ -223,13 +231,34 @@ class Simulation:
         return z < self.character.ground_height + self.layout.case.touch_tolerance
 
     def _fallen(self, f: int, target: np.ndarray) -> bool:
-        """Fallen: COM too low against the reference's at frame f, or root too far from `target`."""
+        """Fallen: COM too low against the reference's at frame f, or root too far from `target`.
+        Also keeps the onset: the first frame of the run in which either exceeds its onset limit."""
         fall = self.settings["fall"]
         com = pin.centerOfMass(self.model, self.data, self.q)
-        low = self._com_ref[f, 2] - com[2] > fall["height"]
-        far = np.linalg.norm(self.q[:3] - target[:3]) > fall["distance"]
-        self._fallen_for = self._fallen_for + 1 if (low or far) else 0
+        sink = self._com_ref[f, 2] - com[2]
+        away = np.linalg.norm(self.q[:3] - target[:3])
+        if sink <= fall["onset_height"] and away <= fall["onset_distance"]:
+            self._onset = None
+        elif self._onset is None:
+            self._onset = f
+        self._fallen_for = self._fallen_for + 1 if (sink > fall["height"] or away > fall["distance"]) else 0
         return self._fallen_for >= fall["frames"]
+
+    def _rewind(self, f: int) -> None:
+        """Re-sync at frame f (after the last start, at most one past the current frame) and simulate
+        the frames from there again: their per-frame records are dropped (the falls and failures
+        that caused re-syncs stay listed)."""
+        f = min(max(f, self._restarted + 1), self.frame + 1)
+        r = self.result
+        if f >= self.reference.n_frames:  # the last frame failed: there is no next one
+            self.frame = f
+            return
+        r.iterations[f:], r.eom_residual[f:], r.cone_violation[f:] = 0, 0.0, 0.0
+        r.forces[f:] = 0.0
+        for k in [k for k in r.relaxed if k >= f]:
+            del r.relaxed[k]
+        self.frame = f
+        self._resync(f)
 
     def _resync(self, f: int) -> None:
         self.result.resynced.append(self.frame)
@@ -239,7 +268,7 @@ class Simulation:
         """Go on from the reference's state at frame f (the QP, the fall count and the plan too)."""
         self.q, self.v = self.reference.q[f].copy(), self.reference.v[f].copy()
         self.qp.reset(self.q, self.v, self.active[f])
-        self._fallen_for = 0
+        self._fallen_for, self._onset, self._restarted = 0, None, f
         if self.planner is not None:
             self.planner.reset(f)
 

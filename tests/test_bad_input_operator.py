@@ -404,7 +404,9 @@ def test_both_feet_forced_off_the_ground_falls_and_is_recovered(walk, capfd):
     digest = keys_digest(source)
     line = info_line(capfd)
     frames = recovered(walk)
-    assert frames["fall"] and set(frames["fall"]) <= set(frames["resynced"])  # it fell, was put back
+    # it fell and was put back: each fall re-synced where the drift began, before the fall was seen
+    assert frames["fall"] and len(frames["resynced"]) == len(frames["fall"]) + len(frames["failed"])
+    assert all(any(r <= f + 1 for r in frames["resynced"]) for f in frames["fall"])
     listed = ", ".join(str(f) for f in frames["resynced"])
     assert f"{len(frames['resynced'])} re-synced at {listed} ({len(frames['fall'])} falls" in line
     assert keys_digest(source) == digest
@@ -434,8 +436,9 @@ def test_solver_iteration_limit_is_recovered_and_reported_per_frame(walk, capfd,
     bpy.context.scene.foot_contact.simulation_preset = str(simulation)
     line = info_line(capfd)
     frames = recovered(walk)
-    assert frames["failed"] == list(range(1, 46)) and frames["resynced"] == frames["failed"]
-    assert "45 re-synced at 1-45 (0 falls, 45 failed solves at 1-45)" in line
+    # every frame fails and the next one starts again from the mocap (the last has no next one)
+    assert frames["failed"] == list(range(1, 46)) and frames["resynced"] == list(range(2, 46))
+    assert "44 re-synced at 2-45 (0 falls, 45 failed solves at 1-45)" in line
     assert physics_of(walk)["foot_contact_report"]["last"] == 45  # baked all the same
 
 

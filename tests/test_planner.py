@@ -134,10 +134,10 @@ def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
     n = demo_cleaner.reference.n_frames
     model = demo_cleaner.character.model
     data = model.createData()
-    plans, checked = [], 0
-    for _ in range(n):
-        sim.advance(1)
-        plans.append(planner.current()[0].copy())  # the plan of the next frame
+    plans, checked = {}, 0
+    while not sim.done:
+        sim.step()  # frame by frame: a rewind goes back and plans the frames again
+        plans[sim.frame] = planner.current()[0].copy()  # the plan of the frame it is at
     for i, side in enumerate(("left", "right")):
         down = planner.foot_down[side]
         starts = np.flatnonzero(np.diff(down.astype(int)) == 1) + 1
@@ -154,7 +154,7 @@ def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
             held = []
             for f, kk in zip(frames, k, strict=True):
                 point = planner._pivots[side][kk]
-                pin.forwardKinematics(model, data, plans[f - 1])
+                pin.forwardKinematics(model, data, plans[f])
                 held.append(data.oMi[point.joint].act(point.local)[:2])
             same = k[1:] == k[:-1]  # the same pivot from one frame to the next
             held_steps = np.linalg.norm(np.diff(np.array(held), axis=0), axis=1)[same]

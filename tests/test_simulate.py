@@ -77,7 +77,11 @@ def test_recoveries_are_recorded_in_the_report(simulated):
     report = result.report()
     sim = result.simulation
     assert report["resynced_frames"] == [f + result.motion.frame_start for f in sim.resynced]
-    assert set(sim.falls) | set(sim.failed) == set(sim.resynced)
+    # a re-sync is caused by a fall or a failed step at most one frame before it (a fall rewinds
+    # to the frame where the drift began, which may be many frames before it)
+    causes = sorted(sim.falls + sim.failed)
+    assert len(sim.resynced) <= len(causes)
+    assert all(any(f <= c + 1 for c in causes) for f in sim.resynced)
     assert report["frames"] == 60
 
 
@@ -112,3 +116,21 @@ def test_cancel_through_progress_leaves_no_result():
     with pytest.raises(Cancelled):
         clean_motion(procedural_walk(seconds=2.0), progress=progress, chunk=5)
     assert 0.3 <= seen[-1] < 1.0
+
+
+def test_a_fall_is_undone_from_where_the_drift_began():
+    """The generated walk falls at its pivot turn without the planner: the state re-syncs where the
+    body began to drift (before the fall was seen) and no stored frame is as far off as a fall."""
+    cleaner = Cleaner(procedural_walk(seconds=6.0), CleanSettings(planner=None))
+    sim, fall = cleaner.simulation, cleaner.simulation.settings["fall"]
+    progress = []
+    while not cleaner.done:
+        cleaner.advance(5)
+        progress.append(cleaner.progress)
+    result = sim.result
+    assert result.falls  # the test needs a fall
+    assert np.all(np.diff(progress) > 0)  # a rewind does not move the progress bar back
+    assert len(result.resynced) == len(result.falls) + len(result.failed)
+    assert any(r < f for r, f in zip(sorted(result.resynced), sorted(result.falls)))  # rewound
+    away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
+    assert away.max() < fall["distance"]  # the pose that fell is not in the result

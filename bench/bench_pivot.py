@@ -1,0 +1,119 @@
+"""The paper's central claim on a generated pivot: a planted foot turning 90 degrees about the vertical
+in half a second, per contact case, as a markdown table.
+
+    uv run --no-sync python bench/bench_pivot.py [--cases case1 case2 case3 case4] [--no-planner]
+
+Clip: `procedural_walk` without skate or sink (fps 30): the left foot is planted through the turn and
+the mocap turns it about its ball. Over the turn's frames, per case:
+- yaw followed: the simulated left foot's change of heading (heel -> toe, on the ground) over the
+  reference's [%]; the claim is >= 80 % with Case 1 and < 20 % with Case 2 (the pivot is blocked);
+- toe and heel slip [mm]: horizontal path of the foot's toe and heel points over the frames in which the
+  site stays within the case's touch tolerance of the ground (a lifted heel may swing, a touching one
+  must not slide); the claim is < 5 mm;
+- lowest and deepest: the highest of the foot's lowest point per frame (how far it lifted) and its
+  deepest penetration [mm];
+- re-syncs in the whole clip.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+
+import numpy as np
+import pinocchio as pin
+
+from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
+from foot_contact_physics.core.procedural_walk import procedural_walk, turn_window
+
+FPS = 30.0
+TURN_DEG, TURN_SECONDS = 90.0, 0.5
+
+
+def pivot_clip():
+    """The generated pivot clip and its turn's frames (first, last)."""
+    motion = procedural_walk(fps=FPS, turn_deg=TURN_DEG, turn_seconds=TURN_SECONDS, skate=0.0, sink=0.0)
+    start, stop = turn_window(TURN_SECONDS)
+    return motion, (int(np.floor(start * FPS)), int(np.ceil(stop * FPS)))
+
+
+def foot_tracks(cleaner: Cleaner, q: np.ndarray, side: str = "left") -> dict[str, np.ndarray]:
+    """World positions (F, n, 3) [m] of a foot's points, and (F, 3) of its toe and heel points."""
+    model, layout = cleaner.character.model, cleaner.simulation.layout
+    data = model.createData()
+    points = [p for p in layout.points if p.foot == side]
+    foot = layout.feet.index(side)
+    ends = {"toe": layout.points[layout.toe[foot]], "heel": layout.points[layout.heel[foot]]}
+    out = {"points": [], "toe": [], "heel": []}
+    for frame in q:
+        pin.forwardKinematics(model, data, frame)
+        out["points"].append([data.oMi[p.joint].act(p.local) for p in points])
+        for end, point in ends.items():
+            out[end].append(data.oMi[point.joint].act(point.local))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def heading(toe: np.ndarray, heel: np.ndarray) -> np.ndarray:
+    """(F,) unwrapped yaw [rad] of heel -> toe on the ground."""
+    d = toe[:, :2] - heel[:, :2]
+    return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def touching_slip(site: np.ndarray, ground: float, tolerance: float) -> float:
+    """Horizontal path [m] of a site (F, 3) over the frame pairs in which it touches the ground."""
+    touching = site[:, 2] <= ground + tolerance
+    both = touching[1:] & touching[:-1]
+    return float(np.linalg.norm(np.diff(site[:, :2], axis=0), axis=1)[both].sum())
+
+
+def measure(case: str, planner: str | None) -> dict:
+    motion, (first, last) = pivot_clip()
+    cleaner = Cleaner(motion, CleanSettings(case=case, planner=planner))
+    sim = cleaner.simulation
+    sim.advance(cleaner.reference.n_frames)
+    span = slice(first, last + 1)
+    ours, ref = foot_tracks(cleaner, sim.result.q[span]), foot_tracks(cleaner, cleaner.reference.q[span])
+    ground, tolerance = cleaner.character.ground_height, sim.layout.case.touch_tolerance
+    turned = heading(ours["toe"], ours["heel"])
+    wanted = heading(ref["toe"], ref["heel"])
+    lowest = ours["points"][..., 2].min(axis=1) - ground
+    return {
+        "frames": f"{first}-{last}",
+        "ref_yaw_deg": float(np.degrees(wanted[-1] - wanted[0])),
+        "followed_pct": float(100 * (turned[-1] - turned[0]) / (wanted[-1] - wanted[0])),
+        "toe_slip_mm": 1000 * touching_slip(ours["toe"], ground, tolerance),
+        "heel_slip_mm": 1000 * touching_slip(ours["heel"], ground, tolerance),
+        "lift_mm": 1000 * float(lowest.max()),
+        "deepest_mm": 1000 * float(max(0.0, -lowest.min())),
+        "resyncs": len(sim.result.resynced),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", nargs="+", default=["case1", "case2", "case3", "case4"])
+    parser.add_argument("--no-planner", action="store_true")
+    args = parser.parse_args()
+    planner = None if args.no_planner else "default"
+    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs; planner: {planner or 'off'}\n")
+    columns = ("turn frames", "ref yaw deg", "yaw followed %", "toe slip mm", "heel slip mm", "lift mm")
+    print(f"| case | {' | '.join(columns)} | deepest mm | re-syncs |")
+    print("|---|---|" + "---:|" * (len(columns) + 1))
+    for case in args.cases:
+        m = measure(case, planner)
+        cells = (
+            m["frames"],
+            f"{m['ref_yaw_deg']:.1f}",
+            f"{m['followed_pct']:.0f}",
+            f"{m['toe_slip_mm']:.1f}",
+            f"{m['heel_slip_mm']:.1f}",
+            f"{m['lift_mm']:.1f}",
+            f"{m['deepest_mm']:.2f}",
+            str(m["resyncs"]),
+        )
+        print(f"| {case} | {' | '.join(cells)} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
