@@ -23,12 +23,25 @@ def point_tracks(model: pin.Model, q: np.ndarray, joints, local) -> np.ndarray:
     (P, 3) [m] in the frames of Pinocchio joints `joints` (P,)."""
     data = model.createData()
     local = np.asarray(local, dtype=float).reshape(-1, 3)
-    out = np.empty((q.shape[0], len(local), 3))
+    bodies, body_of = np.unique(np.asarray(joints, dtype=int), return_inverse=True)
+    placements = np.empty((q.shape[0], len(bodies), 4, 4))
     for f in range(q.shape[0]):
         pin.forwardKinematics(model, data, q[f])
-        for p, (joint, offset) in enumerate(zip(joints, local, strict=True)):
-            out[f, p] = data.oMi[int(joint)].act(offset)
-    return out
+        for g, joint in enumerate(bodies):
+            placements[f, g] = data.oMi[int(joint)].homogeneous
+    return transform_points(placements[:, body_of], local)
+
+
+def transform_points(placements: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """(..., 3) world positions [m] of points `local` (..., 3) [m] in bodies at `placements`
+    (..., 4, 4) (homogeneous, world from body), R p + t.
+
+    Summed in the order of Pinocchio's `SE3.act` (its Eigen product: x and y left to right, z as
+    r0 p0 + (r1 p1 + r2 p2)), so that the positions agree with it to the last bit."""
+    terms = placements[..., :3, :3] * local[..., None, :]  # r_ik p_k
+    xy = terms[..., :2, 0] + terms[..., :2, 1] + terms[..., :2, 2]
+    z = terms[..., 2, 0] + (terms[..., 2, 1] + terms[..., 2, 2])
+    return np.concatenate([xy, z[..., None]], axis=-1) + placements[..., :3, 3]
 
 
 def support_columns(model: pin.Model, joint: int) -> np.ndarray:

@@ -21,7 +21,7 @@ from .character import Character
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
 from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
-from .point_kinematics import point_tracks
+from .point_kinematics import point_tracks, transform_points
 from .presets import Field, load_preset, preset_path
 from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
@@ -139,10 +139,16 @@ class Simulation:
             cone_violation=np.zeros(n),
         )
         self.frame = 0
-        self._point_frames = [(p.joint, p.local) for p in layout.points]
+        bodies, self._point_body = np.unique([p.joint for p in layout.points], return_inverse=True)
+        self._point_bodies = [int(j) for j in bodies]
+        self._point_local = np.array([p.local for p in layout.points], dtype=float).reshape(-1, 3)
+        self._body_placements = np.zeros((len(bodies), 4, 4))
         self.q, self.v = reference.q[0].copy(), reference.v[0].copy()
         self.qp.reset(self.q, self.v, self.active[0])
-        self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
+        if planner is not None:  # the planner has the reference's COM already
+            self._com_ref = planner.com
+        else:
+            self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
         self._fallen_for = 0
 
     @property
@@ -219,7 +225,9 @@ class Simulation:
         """(P,) points at or below the ground (within the case's touch tolerance): a foot that the
         schedule has in the air still cannot pass through the floor, and may push where it touches."""
         pin.forwardKinematics(self.model, self.data, q)
-        z = np.array([self.data.oMi[j].act(p)[2] for j, p in self._point_frames])
+        for g, j in enumerate(self._point_bodies):
+            self._body_placements[g] = self.data.oMi[j].homogeneous
+        z = transform_points(self._body_placements[self._point_body], self._point_local)[:, 2]
         return z < self.character.ground_height + self.layout.case.touch_tolerance
 
     def _fallen(self, f: int, target: np.ndarray) -> bool:

@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
 from scipy.linalg import lapack
 
 from .contact_cases import ContactLayout
@@ -381,7 +380,7 @@ class TrackingQP:
             gap = target[touched] - ax[touched]
             if not touched.any() or np.abs(gap).max() < 1e-10:
                 break
-            x = x + scipy.linalg.lstsq(A[touched], gap, lapack_driver="gelsy", check_finite=False)[0]
+            x = x + _min_norm_solution(A[touched], gap)
         return x
 
     def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
@@ -415,3 +414,18 @@ class TrackingQP:
             eom_residual=float(np.linalg.norm(tau_full[:6]) / scale),
             cone_violation=violation,
         )
+
+
+def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The least-squares, least-norm x of a x = b (a: m x n, full or deficient rank) by LAPACK's
+    gelsy, called as `scipy.linalg.lstsq(a, b, lapack_driver="gelsy")` calls it, without the
+    wrapper's per-call checks (~20 us, a step does this up to three times)."""
+    m, n = a.shape
+    rhs = np.zeros(max(m, n))  # gelsy returns x in b's storage, which needs n rows
+    rhs[:m] = b
+    eps = np.finfo(float).eps
+    lwork = int(lapack.dgelsy_lwork(m, n, 1, eps)[0].real)
+    _, x, _, _, info = lapack.dgelsy(a, rhs, np.zeros(n, dtype=np.int32), eps, lwork)
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of gelsy")
+    return x[:n]

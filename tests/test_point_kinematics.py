@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from foot_contact_physics.core.point_kinematics import PointKinematics, skew
+from foot_contact_physics.core.point_kinematics import PointKinematics, point_tracks, skew, transform_points
 
 
 def test_points_match_pinocchio_frames():
@@ -43,3 +43,25 @@ def test_skew_is_the_cross_product():
     rng = np.random.default_rng(1)
     a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
     np.testing.assert_allclose((skew(a) @ b[:, :, None])[:, :, 0], np.cross(a, b), atol=1e-14)
+
+
+def test_transformed_points_are_pinocchios_to_the_last_bit():
+    """Contact detection thresholds these positions: they must be SE3.act's, not just close to it."""
+    rng = np.random.default_rng(1)
+    placements = [pin.SE3.Random() for _ in range(500)]
+    local = rng.normal(scale=0.3, size=(500, 3))
+    moved = transform_points(np.array([m.homogeneous for m in placements]), local)
+    assert np.array_equal(moved, np.array([m.act(p) for m, p in zip(placements, local, strict=True)]))
+
+
+def test_point_tracks_are_the_points_along_the_configurations():
+    model = pin.buildSampleModelHumanoid()
+    data = model.createData()
+    rng = np.random.default_rng(2)
+    joints, local = np.array([7, 13, 13, 1]), rng.normal(scale=0.2, size=(4, 3))
+    q = np.array([pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(5)])
+    tracks = point_tracks(model, q, joints, local)
+    for f in range(len(q)):
+        pin.forwardKinematics(model, data, q[f])
+        expected = [data.oMi[int(j)].act(p) for j, p in zip(joints, local, strict=True)]
+        assert np.array_equal(tracks[f], np.array(expected))
