@@ -34,19 +34,18 @@ class LegIK:
             self.columns[side] = cols[cols >= model.idx_vs[hips[side]]]
         self.weights = np.array([1.0] * 3 + [orientation_weight] * 3)
         self.damping, self.iterations = damping, iterations
+        self._damping_eye = damping**2 * np.eye(6)
 
     def solve(self, q: np.ndarray, targets: dict[str, pin.SE3]) -> np.ndarray:
         """q with the legs of the sides in `targets` moved so their feet reach the targets (world)."""
         m, d = self.model, self.data
         q = q.copy()
-        lam2 = self.damping**2
         for _ in range(self.iterations):
             pin.computeJointJacobians(m, d, q)
-            pin.updateFramePlacements(m, d)
             dv = np.zeros(m.nv)
             for side, target in targets.items():
                 frame, cols = self.feet[side], self.columns[side]
-                now = d.oMf[frame]
+                now = pin.updateFramePlacement(m, d, frame)
                 err = np.concatenate(
                     [target.translation - now.translation, pin.log3(target.rotation @ now.rotation.T)]
                 )
@@ -55,7 +54,7 @@ class LegIK:
                     * self.weights[:, None]
                 )
                 e = err * self.weights
-                dv[cols] = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), e)
+                dv[cols] = jac.T @ np.linalg.solve(jac @ jac.T + self._damping_eye, e)
             q = pin.integrate(m, q, dv)
         return q
 

@@ -394,10 +394,10 @@ class TrackingQP:
         gen_force = lam @ c.gen_rows  # J_c^T f
         # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
         # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
-        m_rr = self.A[:6, :6] / self._eom_scale
+        root_chol = lapack.dpotrf(self.A[:6, :6] / self._eom_scale)[0]  # of M_rr, factored once
         for _ in range(3):
             tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
-            qdd[:6] -= lapack.dposv(m_rr, tau_full[:6])[1]
+            qdd[:6] -= lapack.dpotrs(root_chol, tau_full[:6])[0]
         tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
         scale = max(np.linalg.norm(d.nle), np.linalg.norm(gen_force), 1.0)
         violation = float(np.max(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off rows: -inf
