@@ -39,9 +39,10 @@ def transform_points(placements: np.ndarray, local: np.ndarray) -> np.ndarray:
     Summed in the order of Pinocchio's `SE3.act` (its Eigen product: x and y left to right, z as
     r0 p0 + (r1 p1 + r2 p2)), so that the positions agree with it to the last bit."""
     terms = placements[..., :3, :3] * local[..., None, :]  # r_ik p_k
-    xy = terms[..., :2, 0] + terms[..., :2, 1] + terms[..., :2, 2]
-    z = terms[..., 2, 0] + (terms[..., 2, 1] + terms[..., 2, 2])
-    return np.concatenate([xy, z[..., None]], axis=-1) + placements[..., :3, 3]
+    out = terms[..., 0] + terms[..., 1] + terms[..., 2]
+    out[..., 2] = terms[..., 2, 0] + (terms[..., 2, 1] + terms[..., 2, 2])
+    out += placements[..., :3, 3]
+    return out
 
 
 def support_columns(model: pin.Model, joint: int) -> np.ndarray:
