@@ -179,7 +179,10 @@ class TrackingQP:
             np.flatnonzero([f == r.removesuffix("_foot") for f in feet]) if r.endswith("_foot") else None
             for r in roles
         ]
-        self._force_source = np.asarray(layout.force_points)
+        # per foot end effector, its force points' indices among the schedule's points
+        source = np.asarray(layout.force_points)
+        self._ee_force_sources = [None if p is None else source[p] for p in self._ee_force_points]
+        self._ground_sqrt_w = np.sqrt(settings.ground_weight)
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
@@ -316,7 +319,7 @@ class TrackingQP:
         pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
         rows, drift, err = self._ee_rows, self._ee_drift, self._ee_err
         lwa = pin.LOCAL_WORLD_ALIGNED
-        self._grounded = []
+        grounded = []
         for i, f in enumerate(self._ee_frames):
             k = slice(6 * i, 6 * i + 6)
             now, target = pin.updateFramePlacement(m, d, f), pin.updateFramePlacement(m, dr, f)
@@ -328,14 +331,14 @@ class TrackingQP:
             self._ee_acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
             points = self._ee_force_points[i]
             if s.ground_feet and points is not None:
-                down = points[active[self._force_source[points]]]
+                down = points[active[self._ee_force_sources[i]]]
                 if len(down):
                     err[6 * i + 2] = self.contacts.ground - self.kin.position[down, 2].min()
                     self._ee_vel_ref[6 * i + 2] = self._ee_acc_ref[6 * i + 2] = 0.0
-                    self._grounded.append(6 * i + 2)
+                    grounded.append(6 * i + 2)
         a_des = self._ee_acc_ref + s.ee_kp * err + s.ee_kd * (self._ee_vel_ref - rows @ v)
         sw = self._ee_sqrt_w.copy()
-        sw[self._grounded] = np.sqrt(s.ground_weight)
+        sw[grounded] = self._ground_sqrt_w
         return rows * sw[:, None], sw * (a_des - drift)
 
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
