@@ -422,7 +422,7 @@ class TrackingQP:
 def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The least-squares, least-norm x of a x = b (a: m x n, full or deficient rank) by LAPACK's
     gelsy, called as `scipy.linalg.lstsq(a, b, lapack_driver="gelsy")` calls it, without the
-    wrapper's per-call checks (~20 us, a step does this up to three times)."""
+    wrapper's per-call checks (~10 us of ~80; a step does this up to three times)."""
     m, n = a.shape
     rhs = np.zeros(max(m, n))  # gelsy returns x in b's storage, which needs n rows
     rhs[:m] = b
