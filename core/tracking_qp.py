@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
 from scipy.linalg import lapack
 
 from .contact_cases import ContactLayout
@@ -180,7 +179,10 @@ class TrackingQP:
             np.flatnonzero([f == r.removesuffix("_foot") for f in feet]) if r.endswith("_foot") else None
             for r in roles
         ]
-        self._force_source = np.asarray(layout.force_points)
+        # per foot end effector, its force points' indices among the schedule's points
+        source = np.asarray(layout.force_points)
+        self._ee_force_sources = [None if p is None else source[p] for p in self._ee_force_points]
+        self._ground_sqrt_w = np.sqrt(settings.ground_weight)
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
@@ -317,7 +319,7 @@ class TrackingQP:
         pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
         rows, drift, err = self._ee_rows, self._ee_drift, self._ee_err
         lwa = pin.LOCAL_WORLD_ALIGNED
-        self._grounded = []
+        grounded = []
         for i, f in enumerate(self._ee_frames):
             k = slice(6 * i, 6 * i + 6)
             now, target = pin.updateFramePlacement(m, d, f), pin.updateFramePlacement(m, dr, f)
@@ -329,14 +331,14 @@ class TrackingQP:
             self._ee_acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
             points = self._ee_force_points[i]
             if s.ground_feet and points is not None:
-                down = points[active[self._force_source[points]]]
+                down = points[active[self._ee_force_sources[i]]]
                 if len(down):
                     err[6 * i + 2] = self.contacts.ground - self.kin.position[down, 2].min()
                     self._ee_vel_ref[6 * i + 2] = self._ee_acc_ref[6 * i + 2] = 0.0
-                    self._grounded.append(6 * i + 2)
+                    grounded.append(6 * i + 2)
         a_des = self._ee_acc_ref + s.ee_kp * err + s.ee_kd * (self._ee_vel_ref - rows @ v)
         sw = self._ee_sqrt_w.copy()
-        sw[self._grounded] = np.sqrt(s.ground_weight)
+        sw[grounded] = self._ground_sqrt_w
         return rows * sw[:, None], sw * (a_des - drift)
 
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
@@ -381,7 +383,7 @@ class TrackingQP:
             gap = target[touched] - ax[touched]
             if not touched.any() or np.abs(gap).max() < 1e-10:
                 break
-            x = x + scipy.linalg.lstsq(A[touched], gap, lapack_driver="gelsy", check_finite=False)[0]
+            x = x + _min_norm_solution(A[touched], gap)
         return x
 
     def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
@@ -395,10 +397,10 @@ class TrackingQP:
         gen_force = lam @ c.gen_rows  # J_c^T f
         # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
         # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
-        m_rr = self.A[:6, :6] / self._eom_scale
+        root_chol = lapack.dpotrf(self.A[:6, :6] / self._eom_scale)[0]  # of M_rr, factored once
         for _ in range(3):
             tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
-            qdd[:6] -= lapack.dposv(m_rr, tau_full[:6])[1]
+            qdd[:6] -= lapack.dpotrs(root_chol, tau_full[:6])[0]
         tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
         scale = max(np.linalg.norm(d.nle), np.linalg.norm(gen_force), 1.0)
         violation = float(np.max(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off rows: -inf
@@ -415,3 +417,18 @@ class TrackingQP:
             eom_residual=float(np.linalg.norm(tau_full[:6]) / scale),
             cone_violation=violation,
         )
+
+
+def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The least-squares, least-norm x of a x = b (a: m x n, full or deficient rank) by LAPACK's
+    gelsy, called as `scipy.linalg.lstsq(a, b, lapack_driver="gelsy")` calls it, without the
+    wrapper's per-call checks (~10 us of ~80; a step does this up to three times)."""
+    m, n = a.shape
+    rhs = np.zeros(max(m, n))  # gelsy returns x in b's storage, which needs n rows
+    rhs[:m] = b
+    eps = np.finfo(float).eps
+    lwork = int(lapack.dgelsy_lwork(m, n, 1, eps)[0].real)
+    _, x, _, _, info = lapack.dgelsy(a, rhs, np.zeros(n, dtype=np.int32), eps, lwork)
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of gelsy")
+    return x[:n]
