@@ -131,6 +131,6 @@ def test_a_fall_is_undone_from_where_the_drift_began():
     assert result.falls  # the test needs a fall
     assert np.all(np.diff(progress) > 0)  # a rewind does not move the progress bar back
     assert len(result.resynced) == len(result.falls) + len(result.failed)
-    assert any(r < f for r, f in zip(sorted(result.resynced), sorted(result.falls)))  # rewound
+    assert all(any(r < f for r in result.resynced) for f in result.falls)  # rewound before it
     away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
     assert away.max() < fall["distance"]  # the pose that fell is not in the result
