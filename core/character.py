@@ -66,6 +66,7 @@ SCHEMA: dict[str, Any] = {
         "grid_length": Field(int, low=2, high=50),
         "grid_width": Field(int, low=2, high=50),
         "stance_fraction": Field(float, low=0.05, high=1.0),
+        "ground_percentile": Field(float, low=0.0, high=100.0),
     },
     "reference": {"window": Field(float, low=0.0), "order": Field(int, low=1, high=6)},
 }
@@ -585,8 +586,8 @@ def _foot_grids(segments, sk, frames, fps, foot_settings, scale):
 
 
 def _ground_height(character: Character, frames: np.ndarray) -> float:
-    """Floor height [m]: the 25th percentile over frames of the lowest plate point of either foot
-    (a foot is down in most frames of a clip, so the percentile lands on stance frames)."""
+    """Floor height [m]: a low percentile (`foot.ground_percentile`) over frames of the lowest plate
+    point of either foot (a foot is down in most frames of a clip, so it lands on stance frames)."""
     rotations = segment_rotations(character.segments, frames)
     joint_segment = {s.joint_id: i for i, s in enumerate(character.segments)}
     lowest = np.full(frames.shape[0], np.inf)
@@ -595,7 +596,7 @@ def _ground_height(character: Character, frames: np.ndarray) -> float:
             i = joint_segment[int(joint)]
             z = rotations[:, i, 2, :] @ local + frames[:, character.segments[i].bone, 2, 3]
             lowest = np.minimum(lowest, z)
-    return float(np.percentile(lowest, 25))
+    return float(np.percentile(lowest, character.settings["foot"]["ground_percentile"]))
 
 
 # -- masses --------------------------------------------------------------------------------------

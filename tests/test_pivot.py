@@ -1,0 +1,27 @@
+"""The paper's pivot claim on the generated turn (bench/bench_pivot.py measures all four cases).
+
+What holds: with Case 1 the planted foot follows the mocap's 81-degree turn without sliding where it
+touches the floor, and with Case 4 (no pivot cones, feet free to slide) the same turn slides. What
+does not hold yet, and is not asserted: Case 2 should block the turn, but its loaded foot lifts
+15 mm (inside the band where it may still push) and turns there (README, "The pivot claim").
+"""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_pivot import measure
+
+
+def test_case1_pivots_the_planted_foot_without_sliding():
+    m = measure("case1", "default")
+    assert m["ref_yaw_deg"] > 75.0  # the clip turns the planted foot
+    assert m["followed_pct"] >= 80.0
+    assert m["toe_slip_mm"] < 5.0 and m["heel_slip_mm"] < 5.0  # no slide while touching
+    assert m["deepest_mm"] < 2.0
+
+
+def test_case4_lets_the_same_turn_slide():
+    m = measure("case4", "default")
+    assert m["followed_pct"] >= 80.0
+    assert m["heel_slip_mm"] > 50.0 and m["lift_mm"] < 1.0  # flat on the floor, sliding
