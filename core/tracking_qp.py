@@ -34,6 +34,7 @@ from .presets import Field, load_preset, preset_path
 from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
+_EPS = np.finfo(float).eps
 
 QP_SCHEMA = {
     "form": Field(str, choices=("condensed", "full")),
@@ -420,15 +421,18 @@ class TrackingQP:
 
 
 def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The least-squares, least-norm x of a x = b (a: m x n, full or deficient rank) by LAPACK's
-    gelsy, called as `scipy.linalg.lstsq(a, b, lapack_driver="gelsy")` calls it, without the
-    wrapper's per-call checks (~10 us of ~80; a step does this up to three times)."""
+    """The least-norm x with a x = b on a largest independent set of a's rows (a: m x n, any
+    rank; the other rows hold when b is consistent). By QR with column pivoting of a^T (LAPACK
+    geqp3, n x m): a^T P = Q R, so the first r pivoted rows are a_r = R_r^T Q_r^T and x = Q_r z
+    with R_r^T z = b_r. ~15 us on the ~15 x 78 systems of a step, where gelsy took ~55."""
     m, n = a.shape
-    rhs = np.zeros(max(m, n))  # gelsy returns x in b's storage, which needs n rows
-    rhs[:m] = b
-    eps = np.finfo(float).eps
-    lwork = int(lapack.dgelsy_lwork(m, n, 1, eps)[0].real)
-    _, x, _, _, info = lapack.dgelsy(a, rhs, np.zeros(n, dtype=np.int32), eps, lwork)
+    qr, piv, tau, _, info = lapack.dgeqp3(a.T)
     if info < 0:
-        raise ValueError(f"illegal value in argument {-info} of gelsy")
-    return x[:n]
+        raise ValueError(f"illegal value in argument {-info} of geqp3")
+    diag = np.abs(qr.diagonal())
+    rank = int(np.count_nonzero(diag > diag[0] * max(m, n) * _EPS))
+    x = np.zeros((n, 1))
+    if rank == 0:
+        return x[:, 0]
+    x[:rank, 0] = lapack.dtrtrs(qr[:rank, :rank], b[piv[:rank] - 1], trans=1)[0]
+    return lapack.dormqr("L", "N", qr[:, :rank], tau[:rank], x, 1, overwrite_c=1)[0][:, 0]
