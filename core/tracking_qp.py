@@ -20,6 +20,7 @@ A step whose QP is not solved is retried without the velocity cones, then withou
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -168,10 +169,6 @@ class TrackingQP:
         self._ee_frames = [end_effectors[r] for r in roles]
         self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
         n_ee = 6 * len(roles)
-        # least-squares form of the costs: 1/2 |E qdd - r|^2 with E = [sqrt(w_k) J_k; sqrt(w_t) I]
-        self._cost_rows = np.zeros((n_ee + model.nv, model.nv))
-        self._cost_rows[n_ee:] = np.sqrt(settings.weight) * np.eye(model.nv)
-        self._cost_target = np.zeros(n_ee + model.nv)
         self._ee_rows, self._ee_drift = np.zeros((n_ee, model.nv)), np.zeros(n_ee)
         self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
         # force points (first in PointKinematics) of the foot each end effector is, if it is one
@@ -239,6 +236,7 @@ class TrackingQP:
         )
         self.u[self.r_cone] = np.inf
         self._upper = np.triu(np.ones((nv, nv), dtype=bool))
+        self._diag_nv = (np.arange(nv), np.arange(nv))
         self._lower6 = np.tril_indices(6, -1)
 
     # --- a step in stages (public so that the benchmark can time them) -------------------------
@@ -287,11 +285,11 @@ class TrackingQP:
         nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
         c.update(self.kin, np.asarray(active, dtype=bool), dt)
         qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
-        E, r, k = self._cost_rows, self._cost_target, len(self._ee_drift)
-        E[:k], r[:k] = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
-        r[k:] = np.sqrt(s.weight) * qdd_d
-        self.P[:nv, :nv] = E.T @ E
-        self.q[:nv] = -(E.T @ r)
+        # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
+        E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
+        np.matmul(E.T, E, out=self.P[:nv, :nv])
+        self.P[self._diag_nv] += s.weight
+        self.q[:nv] = -(E.T @ r) - s.weight * qdd_d
         # EoM rows divided by the total mass: accelerations, alike in size to the other rows
         inv_m, e = self._eom_scale, self.n_eom
         if e == 6:
@@ -398,13 +396,16 @@ class TrackingQP:
         gen_force = lam @ c.gen_rows  # J_c^T f
         # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
         # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
-        root_chol = lapack.dpotrf(self.A[:6, :6] / self._eom_scale)[0]  # of M_rr, factored once
-        for _ in range(3):
+        # Each step cuts the residual by ~1e-5: stepped (at most 3 times) until below 1e-12 of `scale`.
+        root_chol = lapack.dpotrf(d.M[:6, :6])[0]  # of M_rr (crba's upper triangle), factored once
+        scale = max(math.sqrt(d.nle @ d.nle), math.sqrt(gen_force @ gen_force), 1.0)
+        for newton in range(4):
             tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
+            residual = math.sqrt(tau_full[:6] @ tau_full[:6]) / scale
+            if residual < 1e-12 or newton == 3:
+                break
             qdd[:6] -= lapack.dpotrs(root_chol, tau_full[:6])[0]
-        tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
-        scale = max(np.linalg.norm(d.nle), np.linalg.norm(gen_force), 1.0)
-        violation = float(np.max(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off rows: -inf
+        violation = float((c.cone_lower - c.cone_rows @ qdd).max(initial=-np.inf))  # off rows: -inf
         return StepResult(
             qdd=qdd,
             tau=tau_full[6:],
@@ -415,7 +416,7 @@ class TrackingQP:
             solved=res.solved,
             polished=res.polished,
             relaxed=relaxed,
-            eom_residual=float(np.linalg.norm(tau_full[:6]) / scale),
+            eom_residual=residual,
             cone_violation=violation,
         )
 
