@@ -225,6 +225,9 @@ class TrackingQP:
         self.A = np.zeros((self.m, self.n))
         self.A[self.r_force, self.c_lam] = 1.0
         self.A[self.r_bound, self.bounds.v_index] = 1.0
+        self._bound_col = np.full(self.m, -1)  # per row of one variable's bounds that variable, else -1
+        self._bound_col[self.r_force] = self.c_lam
+        self._bound_col[self.r_bound] = self.bounds.v_index
         if full:
             self.A[6 + np.arange(nv - 6), self.c_tau] = -s.torque_scale / self._mass
         self.q, self.l, self.u = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m)
@@ -373,16 +376,23 @@ class TrackingQP:
         """OSQP meets the rows to about eps: move x by the least change that puts it exactly on the
         rows it touches or crosses (equalities, and inequalities within `tol` of a bound), so that
         the equations of motion, the cones and lambda >= 0 hold to round-off. A cheap exact polish."""
-        A, tol = self.A, 1e-6
+        A, tol, col = self.A, 1e-6, self._bound_col
         for _ in range(rounds):
             ax = A @ x
             low, high = ax < l + tol, ax > u - tol
             touched = low | high
-            target = np.where(low, l, u)
-            gap = target[touched] - ax[touched]
-            if not touched.any() or np.abs(gap).max() < 1e-10:
+            gap = np.where(low, l, u) - ax
+            if not touched.any() or np.abs(gap[touched]).max() < 1e-10:
                 break
-            x = x + _min_norm_solution(A[touched], gap)
+            # a touched bound row fixes its variable's change, which the least change has to make
+            # anyway; the other rows (the root's equalities always among them) are met on the rest
+            fixed, rows = touched & (col >= 0), touched & (col < 0)
+            step, free = np.zeros(self.n), np.ones(self.n, dtype=bool)
+            step[col[fixed]] = gap[fixed]
+            free[col[fixed]] = False
+            a = A[rows]
+            step[free] = _min_norm_solution(a[:, free], gap[rows] - a @ step)
+            x = x + step
         return x
 
     def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
