@@ -239,7 +239,7 @@ class TrackingQP:
         )
         self.u[self.r_cone] = np.inf
         self._upper = np.triu(np.ones((nv, nv), dtype=bool))
-        self._diag_nv = (np.arange(nv), np.arange(nv))
+        self._qdd_diag = self.P.reshape(-1)[: nv * (self.n + 1) : self.n + 1]  # a view: P_ii, i < nv
         self._lower6 = np.tril_indices(6, -1)
 
     # --- a step in stages (public so that the benchmark can time them) -------------------------
@@ -291,7 +291,7 @@ class TrackingQP:
         # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
         E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
         np.matmul(E.T, E, out=self.P[:nv, :nv])
-        self.P[self._diag_nv] += s.weight
+        self._qdd_diag += s.weight
         self.q[:nv] = -(E.T @ r) - s.weight * qdd_d
         # EoM rows divided by the total mass: accelerations, alike in size to the other rows
         inv_m, e = self._eom_scale, self.n_eom
