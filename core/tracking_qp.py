@@ -20,6 +20,7 @@ A step whose QP is not solved is retried without the velocity cones, then withou
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from .presets import Field, load_preset, preset_path
 from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
+_EPS = np.finfo(float).eps
 
 QP_SCHEMA = {
     "form": Field(str, choices=("condensed", "full")),
@@ -167,10 +169,6 @@ class TrackingQP:
         self._ee_frames = [end_effectors[r] for r in roles]
         self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
         n_ee = 6 * len(roles)
-        # least-squares form of the costs: 1/2 |E qdd - r|^2 with E = [sqrt(w_k) J_k; sqrt(w_t) I]
-        self._cost_rows = np.zeros((n_ee + model.nv, model.nv))
-        self._cost_rows[n_ee:] = np.sqrt(settings.weight) * np.eye(model.nv)
-        self._cost_target = np.zeros(n_ee + model.nv)
         self._ee_rows, self._ee_drift = np.zeros((n_ee, model.nv)), np.zeros(n_ee)
         self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
         # force points (first in PointKinematics) of the foot each end effector is, if it is one
@@ -227,6 +225,9 @@ class TrackingQP:
         self.A = np.zeros((self.m, self.n))
         self.A[self.r_force, self.c_lam] = 1.0
         self.A[self.r_bound, self.bounds.v_index] = 1.0
+        self._bound_col = np.full(self.m, -1)  # per row of one variable's bounds that variable, else -1
+        self._bound_col[self.r_force] = self.c_lam
+        self._bound_col[self.r_bound] = self.bounds.v_index
         if full:
             self.A[6 + np.arange(nv - 6), self.c_tau] = -s.torque_scale / self._mass
         self.q, self.l, self.u = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m)
@@ -238,6 +239,7 @@ class TrackingQP:
         )
         self.u[self.r_cone] = np.inf
         self._upper = np.triu(np.ones((nv, nv), dtype=bool))
+        self._qdd_diag = self.P.reshape(-1)[: nv * (self.n + 1) : self.n + 1]  # a view: P_ii, i < nv
         self._lower6 = np.tril_indices(6, -1)
 
     # --- a step in stages (public so that the benchmark can time them) -------------------------
@@ -286,11 +288,11 @@ class TrackingQP:
         nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
         c.update(self.kin, np.asarray(active, dtype=bool), dt)
         qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
-        E, r, k = self._cost_rows, self._cost_target, len(self._ee_drift)
-        E[:k], r[:k] = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
-        r[k:] = np.sqrt(s.weight) * qdd_d
-        self.P[:nv, :nv] = E.T @ E
-        self.q[:nv] = -(E.T @ r)
+        # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
+        E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
+        np.matmul(E.T, E, out=self.P[:nv, :nv])
+        self._qdd_diag += s.weight
+        self.q[:nv] = -(E.T @ r) - s.weight * qdd_d
         # EoM rows divided by the total mass: accelerations, alike in size to the other rows
         inv_m, e = self._eom_scale, self.n_eom
         if e == 6:
@@ -374,16 +376,23 @@ class TrackingQP:
         """OSQP meets the rows to about eps: move x by the least change that puts it exactly on the
         rows it touches or crosses (equalities, and inequalities within `tol` of a bound), so that
         the equations of motion, the cones and lambda >= 0 hold to round-off. A cheap exact polish."""
-        A, tol = self.A, 1e-6
+        A, tol, col = self.A, 1e-6, self._bound_col
         for _ in range(rounds):
             ax = A @ x
             low, high = ax < l + tol, ax > u - tol
             touched = low | high
-            target = np.where(low, l, u)
-            gap = target[touched] - ax[touched]
-            if not touched.any() or np.abs(gap).max() < 1e-10:
+            gap = np.where(low, l, u) - ax
+            if not touched.any() or np.abs(gap[touched]).max() < 1e-10:
                 break
-            x = x + _min_norm_solution(A[touched], gap)
+            # a touched bound row fixes its variable's change, which the least change has to make
+            # anyway; the other rows (the root's equalities always among them) are met on the rest
+            fixed, rows = touched & (col >= 0), touched & (col < 0)
+            step, free = np.zeros(self.n), np.ones(self.n, dtype=bool)
+            step[col[fixed]] = gap[fixed]
+            free[col[fixed]] = False
+            a = A[rows]
+            step[free] = _min_norm_solution(a[:, free], gap[rows] - a @ step)
+            x = x + step
         return x
 
     def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
@@ -397,13 +406,16 @@ class TrackingQP:
         gen_force = lam @ c.gen_rows  # J_c^T f
         # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
         # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
-        root_chol = lapack.dpotrf(self.A[:6, :6] / self._eom_scale)[0]  # of M_rr, factored once
-        for _ in range(3):
+        # Each step cuts the residual by ~1e-5: stepped (at most 3 times) until below 1e-12 of `scale`.
+        root_chol = lapack.dpotrf(d.M[:6, :6])[0]  # of M_rr (crba's upper triangle), factored once
+        scale = max(math.sqrt(d.nle @ d.nle), math.sqrt(gen_force @ gen_force), 1.0)
+        for newton in range(4):
             tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
+            residual = math.sqrt(tau_full[:6] @ tau_full[:6]) / scale
+            if residual < 1e-12 or newton == 3:
+                break
             qdd[:6] -= lapack.dpotrs(root_chol, tau_full[:6])[0]
-        tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
-        scale = max(np.linalg.norm(d.nle), np.linalg.norm(gen_force), 1.0)
-        violation = float(np.max(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off rows: -inf
+        violation = float((c.cone_lower - c.cone_rows @ qdd).max(initial=-np.inf))  # off rows: -inf
         return StepResult(
             qdd=qdd,
             tau=tau_full[6:],
@@ -414,21 +426,24 @@ class TrackingQP:
             solved=res.solved,
             polished=res.polished,
             relaxed=relaxed,
-            eom_residual=float(np.linalg.norm(tau_full[:6]) / scale),
+            eom_residual=residual,
             cone_violation=violation,
         )
 
 
 def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The least-squares, least-norm x of a x = b (a: m x n, full or deficient rank) by LAPACK's
-    gelsy, called as `scipy.linalg.lstsq(a, b, lapack_driver="gelsy")` calls it, without the
-    wrapper's per-call checks (~10 us of ~80; a step does this up to three times)."""
+    """The least-norm x with a x = b on a largest independent set of a's rows (a: m x n, any
+    rank; the other rows hold when b is consistent). By QR with column pivoting of a^T (LAPACK
+    geqp3, n x m): a^T P = Q R, so the first r pivoted rows are a_r = R_r^T Q_r^T and x = Q_r z
+    with R_r^T z = b_r. ~15 us on the ~15 x 78 systems of a step, where gelsy took ~55."""
     m, n = a.shape
-    rhs = np.zeros(max(m, n))  # gelsy returns x in b's storage, which needs n rows
-    rhs[:m] = b
-    eps = np.finfo(float).eps
-    lwork = int(lapack.dgelsy_lwork(m, n, 1, eps)[0].real)
-    _, x, _, _, info = lapack.dgelsy(a, rhs, np.zeros(n, dtype=np.int32), eps, lwork)
+    qr, piv, tau, _, info = lapack.dgeqp3(a.T)
     if info < 0:
-        raise ValueError(f"illegal value in argument {-info} of gelsy")
-    return x[:n]
+        raise ValueError(f"illegal value in argument {-info} of geqp3")
+    diag = np.abs(qr.diagonal())
+    rank = int(np.count_nonzero(diag > diag[0] * max(m, n) * _EPS))
+    x = np.zeros((n, 1))
+    if rank == 0:
+        return x[:, 0]
+    x[:rank, 0] = lapack.dtrtrs(qr[:rank, :rank], b[piv[:rank] - 1], trans=1)[0]
+    return lapack.dormqr("L", "N", qr[:, :rank], tau[:rank], x, 1, overwrite_c=1)[0][:, 0]
