@@ -209,12 +209,12 @@ class Simulation:
                 r.force_positions[f] = self.qp.kin.position[: len(self.layout.force_points)]
             if not step.solved:
                 r.failed.append(f)
-                self._rewind(self._onset if self._onset is not None else last)
+                self._rewind(self._restart_frame(last))
                 return
             self.q, self.v = semi_implicit_euler(self.model, self.q, self.v, step.qdd, dt)
         if self._fallen(last, q_b):
             r.falls.append(f)
-            self._rewind(self._onset if self._onset is not None else last)
+            self._rewind(self._restart_frame(last))
             return
         self.frame += 1
         self._reached = max(self._reached, self.frame)
@@ -251,6 +251,13 @@ class Simulation:
             self._onset = f
         self._fallen_for = self._fallen_for + 1 if (sink > fall["height"] or away > fall["distance"]) else 0
         return self._fallen_for >= fall["frames"]
+
+    def _restart_frame(self, last: int) -> int:
+        """Where to re-sync after a fall or a failed step: at the drift's onset, unless the drift
+        began right where the state last started (that start itself is what fails, as at a jump in
+        the mocap: rewinding there again would only fail again), then at the next frame `last`."""
+        onset = self._onset
+        return onset if onset is not None and onset > self._restarted + 1 else last
 
     def _rewind(self, f: int) -> None:
         """Re-sync at frame f (after the last start, at most one past the current frame) and simulate
