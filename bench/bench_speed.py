@@ -16,7 +16,10 @@ busy machine disturbs less than the wall time.
 Cost against length: one clip and the same clip looped 4x and 16x (the Motion arrays repeated in
 time, the root's translation shifted horizontally by the clip's net travel plus one frame's step,
 so each loop starts where the last ended). Import and read are those of the single clip; the
-rest runs on the looped Motion. Linear cost: the seconds per frame stay flat.
+rest runs on the looped Motion. The loop's seams are jumps in the mocap, so the same table follows
+with the project's generated walk (`core.procedural_walk`, one pivot turn, no seam) made 6.5, 26 and
+104 s long, keyed on a new armature (import and read are 0 there). Linear cost: the seconds per
+frame stay flat.
 """
 
 from __future__ import annotations
@@ -72,24 +75,36 @@ def looped(motion, loops: int):
     )
 
 
+GENERATED = Path("generated-walk")  # the clip argument that means `procedural_walk`, not a file
+GENERATED_SECONDS = 6.5  # [s] of one loop of the generated walk
+
+
 def measure(clip: Path, loops: int, case: str) -> dict:
-    """One whole clean of `clip` (looped `loops` times) in this process: seconds per stage."""
+    """One whole clean of `clip` (looped `loops` times; GENERATED: the generated walk that long) in
+    this process: seconds per stage."""
     from foot_contact_physics.addon.action_io import read_motion, write_action
+    from foot_contact_physics.addon.armature_build import build_armature
     from foot_contact_physics.addon.bvh_export import export_bvh, source_channel_layout
     from foot_contact_physics.addon.scene_import import load_armature
     from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
+    from foot_contact_physics.core.procedural_walk import procedural_walk
     from foot_contact_physics.core.simulate import load_simulation_settings
 
     seconds = {}
     clock = time.perf_counter
-    t = clock()
-    obj = load_armature(clip)
-    seconds["import"] = clock() - t
-    t = clock()
-    motion = read_motion(obj)
-    motion.name = clip.stem
-    seconds["read"] = clock() - t
-    motion = looped(motion, loops)
+    if clip == GENERATED:
+        motion = procedural_walk(seconds=GENERATED_SECONDS * loops)
+        obj = build_armature(motion.skeleton, motion.name)
+        seconds["import"] = seconds["read"] = 0.0
+    else:
+        t = clock()
+        obj = load_armature(clip)
+        seconds["import"] = clock() - t
+        t = clock()
+        motion = read_motion(obj)
+        motion.name = clip.stem
+        seconds["read"] = clock() - t
+        motion = looped(motion, loops)
     cleaner = Cleaner(motion, CleanSettings(case=case))
     cpu = time.process_time()
     while not cleaner.done:
@@ -107,7 +122,8 @@ def measure(clip: Path, loops: int, case: str) -> dict:
     modes = {bone.name: bone.rotation_mode for bone in obj.pose.bones}
     with tempfile.TemporaryDirectory() as tmp:
         t = clock()
-        export_bvh(result.motion, modes, Path(tmp) / "out.bvh", source_channel_layout(clip))
+        layout = False if clip == GENERATED else source_channel_layout(clip)
+        export_bvh(result.motion, modes, Path(tmp) / "out.bvh", layout)
         seconds["export"] = clock() - t
     substeps = load_simulation_settings(CleanSettings().simulation)["substeps"]
     return {
@@ -200,9 +216,10 @@ def main() -> None:
         rows = [run_child(clip, 1, args.case) for clip in clips]
         print(stage_table(rows))
         print(f"\n{load_text(rows)}\n")
-    loop_rows = [run_child(args.loop_clip, n, args.case) for n in (1, 4, 16)]
-    print(length_table(loop_rows))
-    print(f"\n{load_text(loop_rows)}")
+    for clip in (args.loop_clip, GENERATED):
+        loop_rows = [run_child(clip, n, args.case) for n in (1, 4, 16)]
+        print(length_table(loop_rows))
+        print(f"\n{load_text(loop_rows)}\n")
 
 
 if __name__ == "__main__":
