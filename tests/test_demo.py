@@ -31,7 +31,7 @@ def test_demo_writes_source_cleaned_blend_plots_and_report(demo):
 def test_demo_cleaning_fixes_skate_penetration_and_balance(demo):
     _, report = demo
     before, after = report["metrics"]["before"], report["metrics"]["after"]
-    assert after["skate_mm"] < 0.75 * before["skate_mm"]  # swing feet skimming the floor count too
+    assert after["skate_mm"] < 0.65 * before["skate_mm"]  # 10.5 -> 6.1 mm: feet held, swings 2 cm up
     assert after["zmp_out_pct"] < 0.5 * before["zmp_out_pct"]
     assert after["penetrate_mm"] < 1.0
     assert report["max_eom_residual"] < 1e-6
