@@ -91,7 +91,7 @@ class SimulationResult:
     eom_residual: np.ndarray  # (F,) largest relative equation-of-motion residual of the frame
     cone_violation: np.ndarray  # (F,) largest velocity-cone shortfall [m/s^2] (<= 0 when met)
     resynced: list[int] = field(default_factory=list)  # frames whose state was reset to the reference
-    falls: list[int] = field(default_factory=list)  # frames where a fall was detected (after its re-sync)
+    falls: list[int] = field(default_factory=list)  # fall seen here; re-synced at its onset or the next frame
     failed: list[int] = field(default_factory=list)  # frames with a step the QP could not solve
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
     pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
@@ -273,10 +273,7 @@ class Simulation:
         for k in [k for k in r.relaxed if k >= f]:
             del r.relaxed[k]
         self.frame = f
-        self._resync(f)
-
-    def _resync(self, f: int) -> None:
-        self.result.resynced.append(self.frame)
+        r.resynced.append(f)
         self._restart(f)
 
     def _restart(self, f: int) -> None:
