@@ -14,6 +14,9 @@ deviates; world horizontal [m, m/s]) is rolled out over a short horizon under th
 - a planted foot stays where it touched down: the slower of its toe and heel points in the mocap
   (the pivot) is held in place while the mocap's foot turns about it, so skating is removed from
   the reference;
+- a stride much longer (shorter) along the facing direction than the mocap's lands later (earlier),
+  at the mocap foot's mean swing speed: the planner moves that foot's touchdown in its own schedule
+  and in the simulation's (`share_schedule`), and time-warps the foot's swing onto the new duration;
 - the pelvis follows its stance foot's shift by the share `root_follow` (0: the mocap's pelvis);
 - the legs reach these foot targets by damped least-squares IK (`core.leg_ik`).
 The result is the configuration (and velocity) that the QP tracks at frame f + 1.
@@ -51,6 +54,14 @@ PLANNER_SCHEMA = {
     "min_length": Field(float, low=0.05),
     "swing_clearance": Field(float, low=0.0),
     "clearance_ramp": Field(float, low=0.0),
+    "timing": {
+        "enabled": Field(bool),
+        "trigger": Field(float, low=0.0),
+        "min_change": Field(float, low=0.0),
+        "decide_at": Field(float, low=0.0, high=1.0),
+        "max_shift": Field(float, low=0.0),
+        "min_double_support": Field(float, low=0.0),
+    },
     "ik": {
         "orientation_weight": Field(float, low=0.0),
         "damping": Field(float, low=0.0),
@@ -72,6 +83,19 @@ class PlanRecord:
     foot_shift: np.ndarray  # (F, 2, 2) per side (left, right): foot target moved from the mocap's
     pivot: np.ndarray  # (F, 2) per side: the point held still, 0 toe, 1 heel, -1 none (swinging)
     landings: list[dict] = field(default_factory=list)  # per touchdown: frame, side, shift [m]
+    retimed: list[Retiming] = field(default_factory=list)  # touchdowns moved (step timing)
+
+
+@dataclass
+class Retiming:
+    """A touchdown moved: decided at `frame`, the `side` foot lifted at `lift` lands `frames` later
+    (earlier when negative) than the mocap's `touchdown` [frames]."""
+
+    frame: int
+    side: str
+    lift: int
+    touchdown: int
+    frames: int
 
 
 class BalancePlanner:
@@ -89,9 +113,12 @@ class BalancePlanner:
         model = character.model
         self.model, self.data = model, model.createData()
         n = reference.n_frames
-        self.foot_down = {side: np.asarray(foot_down[side], dtype=bool) for side in SIDES}
-        self._last_down = {side: _last_true(self.foot_down[side]) for side in SIDES}
-        self._next_down = {side: _next_true(self.foot_down[side]) for side in SIDES}
+        self.foot_down = {side: np.array(foot_down[side], dtype=bool) for side in SIDES}  # edited by retiming
+        self._index_schedule()
+        self._clock = {side: np.arange(n, dtype=float) for side in SIDES}  # the mocap frame each foot is at
+        self._schedule: tuple[np.ndarray, dict[str, np.ndarray]] | None = None  # see share_schedule
+        self._decided: dict[tuple[str, int], int] = {}  # (side, lift) of steps timed -> their last frame
+        self._saved: dict[tuple[str, int], tuple] = {}  # per retimed step: what it overwrote
         self.flight = ~(self.foot_down["left"] | self.foot_down["right"])
         self.ik = LegIK(
             model,
@@ -117,7 +144,6 @@ class BalancePlanner:
         )
         self._steps = self.ipc.transitions(self.lengths, self.headings, self.flight)
         self.horizon = max(1, round(s["horizon"] * reference.fps))
-        self.carry = carrying_weights(self.foot_down["left"], self.foot_down["right"])
         self.record = PlanRecord(np.zeros((n, 2)), np.zeros((n, 2, 2)), np.full((n, 2), -1))
         self.reset(0)
 
@@ -149,10 +175,26 @@ class BalancePlanner:
         self.pivot_speed = np.linalg.norm(np.gradient(self.pivots_ref[..., :2], axis=0), axis=-1) * ref.fps
         self.headings /= np.linalg.norm(self.headings, axis=1, keepdims=True)
 
+    def _index_schedule(self) -> None:
+        """Per frame the last and next frames each foot is down, and the carrying weights."""
+        self._last_down = {side: _last_true(self.foot_down[side]) for side in SIDES}
+        self._next_down = {side: _next_true(self.foot_down[side]) for side in SIDES}
+        self.carry = carrying_weights(self.foot_down["left"], self.foot_down["right"])
+
+    def share_schedule(self, active: np.ndarray, point_feet: list[str]) -> None:
+        """The simulation's schedule `active` (F, P) bool, whose columns belong to the feet
+        `point_feet`: a retimed step edits its rows in place."""
+        feet = np.asarray(point_feet)
+        self._schedule = (active, {side: np.flatnonzero(feet == side) for side in SIDES})
+
     # --- online -----------------------------------------------------------------------------
 
     def reset(self, f: int) -> None:
-        """Start again at frame f (after a re-sync): the plan equals the reference there."""
+        """Start again at frame f (after a re-sync): the plan equals the reference there, and steps
+        not finished before f get their timing back from the mocap (and are timed again)."""
+        for key in [key for key, end in self._decided.items() if end >= f]:
+            self._undo_retiming(key)
+        self._started = f  # steps lifted before it keep the mocap's timing
         self._q_plan, self._v_plan = self.reference.q[f].copy(), self.reference.v[f].copy()
         self._shift = {side: np.zeros(2) for side in SIDES}  # current foot target shift
         self._lift = {side: np.zeros(2) for side in SIDES}  # shift when the foot left the ground
@@ -189,7 +231,7 @@ class BalancePlanner:
             shift = self._foot_shift(side, i, f, nxt, deviation)
             self._shift[side] = shift
             self.record.foot_shift[nxt, i] = shift
-            target = self.feet_ref[side][nxt].copy()
+            target = self._foot_ref(side, nxt)
             target.translation = target.translation + np.array(
                 [shift[0], shift[1], self._lift_height(side, i, nxt)]
             )
@@ -223,14 +265,24 @@ class BalancePlanner:
         since = np.inf if lifted < 0 else f - lifted
         until = np.inf if landing < 0 else landing - f
         envelope = min(1.0, since / ramp, until / ramp)
-        return envelope * max(0.0, self.settings["swing_clearance"] - self.sole_height[f, i])
+        g = round(self._clock[side][f])
+        return envelope * max(0.0, self.settings["swing_clearance"] - self.sole_height[g, i])
+
+    def _foot_ref(self, side: str, f: int) -> pin.SE3:
+        """The mocap's foot placement (world) at frame f on the foot's clock (interpolated)."""
+        t = self._clock[side][f]
+        a = int(t)
+        if a == t:
+            return self.feet_ref[side][a].copy()
+        return pin.SE3.Interpolate(self.feet_ref[side][a], self.feet_ref[side][a + 1], t - a)
 
     def _foot_shift(self, side: str, i: int, f: int, nxt: int, deviation: np.ndarray) -> np.ndarray:
         """Horizontal shift (2,) [m] of the foot target at frame `nxt` from the mocap's foot."""
         down = self.foot_down[side]
         if down[nxt]:
-            pivots = self.pivots_ref[nxt, i]
-            speed = self.pivot_speed[nxt, i]
+            g = round(self._clock[side][nxt])
+            pivots = self.pivots_ref[g, i]
+            speed = self.pivot_speed[g, i]
             k = int(np.argmin(speed))  # the slower of toe and heel in the mocap is the pivot
             anchor = self._anchor[side]
             if anchor is not None and speed[anchor[0]] - speed[k] < self.settings["pivot_switch"]:
@@ -257,17 +309,98 @@ class BalancePlanner:
         touchdown, lift = self._next_down[side][nxt], self._last_down[side][nxt]
         if touchdown < 0:
             return self._lift[side]
+        step = self._landing_step(side, f, touchdown, deviation)
+        timing = self.settings["timing"]
+        if (
+            timing["enabled"]
+            and lift >= self._started
+            and (side, lift) not in self._decided
+            and nxt - lift >= timing["decide_at"] * (touchdown - lift)
+        ):
+            moved = self._retime(side, i, nxt, lift, touchdown, step)
+            if moved:
+                touchdown += moved
+                step = self._landing_step(side, f, touchdown, deviation)
+        start = lift  # -1 when the foot was never down
+        phase = np.clip((nxt - start) / max(touchdown - start, 1), 0.0, 1.0)
+        return self._lift[side] + step * phase * phase * (3.0 - 2.0 * phase)
+
+    def _landing_step(self, side: str, f: int, touchdown: int, deviation: np.ndarray) -> np.ndarray:
+        """(2,) [m] the landing shift a swinging foot adds to its lift-off shift: the IPC cart's
+        predicted deviation at `touchdown` (less the dead band, at most `max_step_shift`)."""
         ahead = min(touchdown - f, len(deviation) - 1)
-        landing = deviation[ahead, 0:2]  # the IPC cart's predicted deviation at touchdown
+        landing = deviation[ahead, 0:2]
         size, band = np.linalg.norm(landing), self.settings["step_deadband"]
         landing = landing * max(0.0, 1.0 - band / size) if size > 0 else landing  # small ones: the mocap's
         step = landing - self._lift[side]
         limit = self.settings["max_step_shift"]
         if np.linalg.norm(step) > limit:
             step *= limit / np.linalg.norm(step)
-        start = lift  # -1 when the foot was never down
-        phase = np.clip((nxt - start) / max(touchdown - start, 1), 0.0, 1.0)
-        return self._lift[side] + step * phase * phase * (3.0 - 2.0 * phase)
+        return step
+
+    def _retime(self, side: str, i: int, nxt: int, lift: int, touchdown: int, step: np.ndarray) -> int:
+        """Time the step lifted at `lift` (mocap touchdown `touchdown`), decided at frame `nxt`: a
+        stride lengthened by `step` (2,) [m] along the facing direction by more than `trigger` of
+        the mocap's step length (and `min_change`) lands later, one shortened lands earlier, by the
+        frames the mocap foot's mean swing speed needs for that length, within the caps. Returns
+        the frames moved."""
+        timing, fps = self.settings["timing"], self.reference.fps
+        self._decided[(side, lift)] = touchdown
+        feet = self.feet_ref[side]
+        length = float(np.linalg.norm(feet[touchdown].translation[:2] - feet[lift].translation[:2]))
+        extra = float(step @ self.headings[touchdown])
+        if length <= 0.0 or abs(extra) <= max(timing["trigger"] * length, timing["min_change"]):
+            return 0
+        frames = round(extra / length * (touchdown - lift))
+        cap = round(timing["max_shift"] * fps)
+        other = self.foot_down[SIDES[1 - i]]
+        if frames > 0:  # the other foot stands until `min_double_support` after the new touchdown
+            lifts = np.flatnonzero(~other[touchdown:])
+            standing = lifts[0] if len(lifts) else len(other) - touchdown
+            frames = min(frames, cap, standing - round(timing["min_double_support"] * fps))
+        else:  # the other foot stands from the new touchdown on, which is still ahead
+            away = np.flatnonzero(~other[:touchdown])
+            first = max(away[-1] + 1 if len(away) else 0, nxt + 1)
+            frames = max(frames, -cap, first - touchdown)
+        if frames == 0 or (frames > 0) != (extra > 0):
+            return 0
+        self._move_touchdown(side, lift, touchdown, frames)
+        self.record.retimed.append(Retiming(nxt, side, lift, touchdown, frames))
+        return frames
+
+    def _move_touchdown(self, side: str, lift: int, touchdown: int, frames: int) -> None:
+        """Land the step lifted at `lift` at `touchdown` + `frames` in both schedules, its swing
+        time-warped onto the new duration (the foot's clock)."""
+        new = touchdown + frames
+        a, b = min(touchdown, new), max(touchdown, new)
+        down, clock = self.foot_down[side], self._clock[side]
+        rows = None
+        if self._schedule is not None:
+            active, columns = self._schedule
+            rows = active[a:b, columns[side]].copy()
+            active[a:b, columns[side]] = active[touchdown, columns[side]] if frames < 0 else False
+        self._saved[(side, lift)] = (a, b, down[a:b].copy(), rows, clock[lift : b + 1].copy())
+        down[a:b] = frames < 0
+        g = np.arange(lift, b + 1)
+        clock[lift : b + 1] = np.minimum(lift + (g - lift) * (touchdown - lift) / (new - lift), touchdown)
+        self._decided[(side, lift)] = b
+        self._index_schedule()
+
+    def _undo_retiming(self, key: tuple[str, int]) -> None:
+        """Give the step `key` (side, lift) the mocap's timing back and forget it was timed."""
+        del self._decided[key]
+        saved = self._saved.pop(key, None)
+        if saved is None:
+            return
+        side, lift = key
+        a, b, down, rows, clock = saved
+        self.foot_down[side][a:b] = down
+        self._clock[side][lift : b + 1] = clock
+        if rows is not None:
+            active, columns = self._schedule
+            active[a:b, columns[side]] = rows
+        self.record.retimed = [r for r in self.record.retimed if (r.side, r.lift) != key]
+        self._index_schedule()
 
 
 def carrying_weights(left: np.ndarray, right: np.ndarray) -> np.ndarray:

@@ -120,7 +120,7 @@ class Simulation:
         # reference passes through and the state re-starts from it after them
         self.passive = np.zeros(reference.n_frames, bool) if passive is None else np.asarray(passive, bool)
         self.character, self.reference, self.layout = character, reference, layout
-        self.active = np.asarray(active, dtype=bool)
+        self.active = np.array(active, dtype=bool)  # a copy: the planner may retime steps in it
         model = character.model
         self.model, self.data = model, model.createData()
         ends = {role: character.segment(role).frame_id for role in ("left_foot", "right_foot", "head")}
@@ -150,6 +150,7 @@ class Simulation:
         self.q, self.v = reference.q[0].copy(), reference.v[0].copy()
         self.qp.reset(self.q, self.v, self.active[0])
         if planner is not None:  # the planner has the reference's COM already
+            planner.share_schedule(self.active, [p.foot for p in layout.points])
             self._com_ref = planner.com
         else:
             self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])

@@ -222,3 +222,26 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     assert shift @ left[:2] > 0.05  # the step moved more than 5 cm the way of the push
     pure = resyncs_after(motion, None, frame, 40.0 * left)
     assert not pure <= resyncs_after(motion, None, frame, 0.0 * left)  # pure tracking falls
+
+
+def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
+    """50 N s forward as the left foot lifts: the right foot's next stride is planned more than
+    `trigger` of the mocap's step longer, so its touchdown moves later, in the planner's schedule and
+    the simulation's, its swing warped onto the longer duration; a reset before it undoes the move.
+    (A prototype: it moves no push limit of bench/bench_push.py.)"""
+    motion = walk(None)
+    frame = push_frame(motion)
+    sim = pushed(motion, "default", frame, 50.0 * direction(motion, frame, sideways=False))
+    planner = sim.planner
+    (moved,) = planner.record.retimed
+    assert moved.side == "right" and moved.frames > 0
+    new = moved.touchdown + moved.frames
+    down = planner.foot_down["right"]
+    assert not down[moved.touchdown : new].any() and down[new]
+    columns = [k for k, p in enumerate(sim.layout.points) if p.foot == "right"]
+    assert np.array_equal(sim.active[:, columns].any(axis=1), down)
+    clock = planner._clock["right"][moved.lift : new + 1]
+    assert clock[0] == moved.lift and clock[-1] == moved.touchdown and np.all(np.diff(clock) > 0)
+    planner.reset(moved.lift)
+    assert planner.record.retimed == [] and planner.foot_down["right"][moved.touchdown]
+    assert sim.active[moved.touchdown, columns].any()
