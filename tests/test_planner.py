@@ -228,7 +228,7 @@ def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
     """50 N s forward as the left foot lifts: the right foot's next stride is planned more than
     `trigger` of the mocap's step longer, so its touchdown moves later, in the planner's schedule and
     the simulation's, its swing warped onto the longer duration; a reset before it undoes the move.
-    (A prototype: it moves no push limit of bench/bench_push.py.)"""
+    (It moves no push limit of bench/bench_push.py and changes none of the shared clips.)"""
     motion = walk(None)
     frame = push_frame(motion)
     sim = pushed(motion, "default", frame, 50.0 * direction(motion, frame, sideways=False))
