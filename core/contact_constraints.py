@@ -18,6 +18,7 @@ is linear in the per-foot heading (cos, sin) and is one product with a constant 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,8 +26,6 @@ import numpy as np
 from .cones import friction_pyramid
 from .contact_cases import ContactLayout
 from .point_kinematics import PointKinematics, Projector
-
-_QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (cos, sin) @ this = (-sin, cos)
 
 
 @dataclass(frozen=True)
@@ -117,27 +116,20 @@ class FootContacts:
         lim, case, nl = self.limits, self.layout.case, self.n_lambda
         up = dt / lim.ramp_on if lim.ramp_on > 0 else 1.0
         down = dt / lim.ramp_off if lim.ramp_off > 0 else 1.0
-        step = np.where(active[self._force_idx], up, -down)
+        step = np.where(active.take(self._force_idx), up, -down)
         self.activation = np.minimum(np.maximum(self.activation + step, 0.0), 1.0)
-        # per-foot heading (cos, sin) of heel -> toe; its rate is yaw_rate * (-sin, cos)
-        f = (self._diff @ kin.position)[:, :2]
-        df = (self._diff @ kin.velocity)[:, :2]
-        norm2 = np.maximum((f * f).sum(1), 1e-12)
-        cs = f / np.sqrt(norm2)[:, None]
-        left = cs @ _QUARTER_TURN
-        yaw_rate = (left * df).sum(1) * np.sqrt(1.0 / norm2)
-        self._dir_basis[0, :-1] = cs.reshape(-1)
-        self._dir_basis[1, :-1] = (left * yaw_rate[:, None]).reshape(-1)
+        self._dir_basis[:, :-1] = _headings((self._diff @ kin.motion).tolist())
         both = self._dir_basis @ self._heading_t  # (2, 3R): directions, their rates
         dirs = both[0].reshape(-1, 3)
         rows, drift = self._projector.project(dirs)
+        at = self._projector.motion  # per row (p, 1), p_dot, bias acceleration of its point
         self.gen_dirs, self.gen_rows = dirs[:nl], rows[:nl]
-        height = kin.position[: len(self.activation), 2] - self.ground  # force points come first
+        height = kin.motion[: len(self.activation), 2] - self.ground  # force points come first
         gate = np.minimum(np.maximum((lim.gap_zero - height) * self._inv_gap_band, 0.0), 1.0)
-        self.force_upper = np.repeat(self.activation * gate * self.max_force, self.sides)
+        self.force_upper = (self.activation * gate * self.max_force).repeat(self.sides)
         # velocity cones; anchors follow points that are off or not touching
-        pos, vel = kin.position[self.row_point], kin.velocity[self.row_point]
-        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active[self._row_source]
+        pos, vel = at[nl:, :3], at[nl:, 4:7]
+        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active.take(self._row_source)
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
         rate = n * (case.stiffness * (pos - self.anchor) + case.damping * vel) + dn * vel
@@ -149,3 +141,18 @@ class FootContacts:
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""
         return (self.gen_dirs * lam[:, None]).reshape(-1, self.sides, 3).sum(1)
+
+
+def _headings(ends: list[list[float]]) -> list[list[float]]:
+    """Per foot, from its heel -> toe differences of (p, 1), p_dot (world, [m], [m/s]): the rows
+    [cos, sin, ...] and [-sin, cos, ...] * yaw rate [1/s] of its heading on the ground. A foot is
+    two numbers: Python floats cost less than numpy calls here."""
+    cs, rate = [], []
+    for fx, fy, _, _, dx, dy, *_ in ends:
+        norm2 = max(fx * fx + fy * fy, 1e-12)
+        root = math.sqrt(norm2)
+        c, s = fx / root, fy / root
+        yaw_rate = (-s * dx + c * dy) * math.sqrt(1.0 / norm2)
+        cs += (c, s)
+        rate += (-s * yaw_rate, c * yaw_rate)
+    return [cs, rate]

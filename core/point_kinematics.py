@@ -56,8 +56,9 @@ def support_columns(model: pin.Model, joint: int) -> np.ndarray:
 class PointKinematics:
     """P points on joints (P,) at local offsets (P, 3) [m].
 
-    After `update`, per point: `position` [m], `velocity` [m/s], `coriolis` w x p_dot [m/s^2];
-    per body (G = distinct joints): `twist` (G, 6) and `bias` (G, 6) (the
+    After `update`, per point in the world frame: `motion` (P, 10) = (p, 1) [m], p_dot [m/s] and
+    the bias acceleration [m/s^2] (at qdd = 0: a_O + alpha x p + w x p_dot), with the views
+    `position` and `velocity`; per body (G = distinct joints): `twist` (G, 6) and `bias` (G, 6) (the
     spatial acceleration at qdd = 0).
     """
 
@@ -65,41 +66,54 @@ class PointKinematics:
         joints = np.asarray(joints, dtype=int).reshape(-1)
         bodies, self.body_of = np.unique(joints, return_inverse=True)
         self.bodies = [int(j) for j in bodies]
-        self.mask = np.zeros((len(self.bodies), model.nv))
-        for g, j in enumerate(self.bodies):
-            self.mask[g, support_columns(model, j)] = 1.0
+        n, g = len(joints), len(self.bodies)
+        self.mask = np.zeros((g, model.nv))
+        for i, j in enumerate(self.bodies):
+            self.mask[i, support_columns(model, j)] = 1.0
         self.point_mask = self.mask[self.body_of]
         self._mask_t = self.mask.T.copy()
-        n = len(joints)
-        self._local_h = np.concatenate([np.asarray(local, float).reshape(-1, 3), np.ones((n, 1))], axis=1)
-        self._local_h = self._local_h[:, :, None]
-        self._placement = np.zeros((len(self.bodies), 4, 4))
+        local_h = np.concatenate([np.asarray(local, float).reshape(-1, 3), np.ones((n, 1))], axis=1)
+        self._local_h_t = local_h.T.copy()  # (4, P)
+        # per body the rows (10, 4) that map a point's local (p, 1) to its world (p, 1), p_dot and
+        # its bias acceleration; all points at once are one product, of which each point takes
+        # its body's column: entry (b 10 + i) P + p of the flattened (G 10, P) product
+        self._motion_maps = np.zeros((g, 10, 4))
+        self._take = (self.body_of[:, None] * 10 + np.arange(10)) * n + np.arange(n)[:, None]
         self.J = np.zeros((6, model.nv))
-        self.twist = np.zeros((len(self.bodies), 6))
-        self.bias = np.zeros((len(self.bodies), 6))
-        self.position = np.zeros((n, 3))
-        self.position_h = np.zeros((n, 4))
-        self.wrench_J = np.zeros((12, model.nv))
-        self.wrench_bias = np.zeros((len(self.bodies), 12))
-        self.velocity = np.zeros((n, 3))
-        self.coriolis = np.zeros((n, 3))
+        self.twist = np.zeros((g, 6))
+        self.bias = np.zeros((g, 6))
+        self.motion = np.zeros((n, 10))  # per point: (p, 1), p_dot, bias acceleration
+        # (12, nv + G): outer(p_h, n) (12,) @ this is [n, p x n] @ J, then per body n . its bias
+        # acceleration at p (right only in the column of p's own body)
+        self.wrench_map = np.zeros((12, model.nv + g))
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.motion[:, :3]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.motion[:, 4:7]
 
     def update(self, data: pin.Data, v: np.ndarray) -> None:
-        """Refresh from `data` (after pin.computeJointJacobiansTimeVariation at q, v)."""
+        """Refresh from `data` (after pin.computeJointJacobiansTimeVariation at q, v).
+
+        A body with placement H = (R, t), twist (v_O, w) and bias (a_O, alpha) moves its points
+        p = H (l, 1) with p_dot = [w]x p + v_O and bias acceleration ([alpha]x + [w]x [w]x) p +
+        [w]x v_O + a_O: both are K H (l, 1) with K (6, 4) linear in (v_O, w, a_O, alpha) but for
+        the [w]x ([w]x, v_O) it adds."""
+        maps, nv = self._motion_maps, self.J.shape[1]
         for g, j in enumerate(self.bodies):
-            self._placement[g] = data.oMi[j].homogeneous
+            maps[g, :4] = data.oMi[j].homogeneous
         self.J = data.J
         tb = (np.concatenate([self.J, data.dJ]) * v) @ self._mask_t  # (12, G)
-        self.twist = tb[:6].T
-        self.bias = tb[6:].T
-        b = self.body_of
-        self.position_h = (self._placement[b] @ self._local_h)[:, :, 0]  # (P, 4): x, y, z, 1
-        self.position = self.position_h[:, :3]
-        self.wrench_J = _WRENCH @ self.J  # (12, nv): outer(p_h, n) @ this = [n, p x n] @ J
-        self.wrench_bias = self.bias @ _WRENCH.T
-        w_x = skew(self.twist[b, 3:])
-        self.velocity = self.twist[b, :3] + (w_x @ self.position[:, :, None])[:, :, 0]
-        self.coriolis = (w_x @ self.velocity[:, :, None])[:, :, 0]
+        self.twist, self.bias = tb[:6].T, tb[6:].T
+        k = (tb.T @ _MOTION_MAP).reshape(-1, 6, 4)
+        k[:, 3:] += k[:, :3, :3] @ k[:, :3]
+        np.matmul(k, maps[:, :4], out=maps[:, 4:])
+        self.motion = (maps.reshape(-1, 4) @ self._local_h_t).take(self._take)
+        np.matmul(_WRENCH, self.J, out=self.wrench_map[:, :nv])
+        self.wrench_map[:, nv:] = k[:, 3:].transpose(0, 2, 1).reshape(-1, 12).T  # acting on world p
 
     def projector(self, points: np.ndarray) -> Projector:
         """A `Projector` for rows at these points (indices), with its index work done once."""
@@ -121,16 +135,17 @@ class Projector:
     def __init__(self, kin: PointKinematics, points: np.ndarray) -> None:
         self.kin = kin
         self.points = np.asarray(points, dtype=int)
-        self._body = kin.body_of[self.points]
         self._mask = kin.point_mask[self.points]
+        nv, g = kin.point_mask.shape[1], len(kin.bodies)
+        self._drift_at = np.arange(len(self.points)) * (nv + g) + nv + kin.body_of[self.points]
+        self.motion = kin.motion[self.points]
 
     def project(self, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        kin = self.kin
-        outer = (kin.position_h[self.points][:, :, None] * directions[:, None, :]).reshape(-1, 12)
-        rows = (outer @ kin.wrench_J) * self._mask
-        drift = np.einsum("ij,ij->i", outer, kin.wrench_bias[self._body])
-        drift += np.einsum("ij,ij->i", directions, kin.coriolis[self.points])
-        return rows, drift
+        """Also keeps the points' rows of `kin.motion` in `motion` (R, 10)."""
+        self.motion = self.kin.motion.take(self.points, axis=0)
+        outer = (self.motion[:, :4, None] * directions[:, None, :]).reshape(-1, 12)
+        both = outer @ self.kin.wrench_map
+        return both[:, : self._mask.shape[1]] * self._mask, both.take(self._drift_at)
 
 
 # the unit wrench [n, p x n] of n at p is linear in outer(p_h, n), p_h = (p, 1): flattened
@@ -155,3 +170,12 @@ _SKEW[2, 1], _SKEW[1, 2], _SKEW[2, 3], _SKEW[0, 5], _SKEW[1, 6], _SKEW[0, 7] = -
 def skew(p: np.ndarray) -> np.ndarray:
     """(n, 3, 3) cross-product matrices [p]x of (n, 3) vectors: [p]x u = p x u."""
     return (p @ _SKEW).reshape(-1, 3, 3)
+
+
+# (12, 24): per body (v_O, w, a_O, alpha) @ this = K (6, 4) flattened without its quadratic part:
+# rows [[w]x, v_O] and [[alpha]x, a_O]
+_MOTION_MAP = np.zeros((12, 24))
+for _r in range(3):
+    _MOTION_MAP[_r, 4 * _r + 3] = _MOTION_MAP[6 + _r, 4 * (3 + _r) + 3] = 1.0
+    for _c in range(3):
+        _MOTION_MAP[3:6, 4 * _r + _c] = _MOTION_MAP[9:12, 4 * (3 + _r) + _c] = _SKEW[:, 3 * _r + _c]

@@ -169,17 +169,16 @@ class TrackingQP:
         self._ee_frames = [end_effectors[r] for r in roles]
         self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
         n_ee = 6 * len(roles)
-        self._ee_rows, self._ee_drift = np.zeros((n_ee, model.nv)), np.zeros(n_ee)
+        self._ee_rows, self._ee_rates = np.zeros((n_ee, model.nv)), np.zeros((n_ee, model.nv))  # J_k, dJ_k
+        self._ee_drift = np.zeros(n_ee)
         self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
-        # force points (first in PointKinematics) of the foot each end effector is, if it is one
-        feet = [layout.points[i].foot for i in layout.force_points]
-        self._ee_force_points = [
-            np.flatnonzero([f == r.removesuffix("_foot") for f in feet]) if r.endswith("_foot") else None
-            for r in roles
+        # per foot end effector: its index and its force points as (index in PointKinematics, where
+        # they come first; index among the schedule's points)
+        self._ee_feet = [
+            (i, [(p, int(j)) for p, j in enumerate(layout.force_points) if layout.points[j].foot == foot])
+            for i, foot in enumerate(r.removesuffix("_foot") for r in roles)
+            if roles[i].endswith("_foot")
         ]
-        # per foot end effector, its force points' indices among the schedule's points
-        source = np.asarray(layout.force_points)
-        self._ee_force_sources = [None if p is None else source[p] for p in self._ee_force_points]
         self._ground_sqrt_w = np.sqrt(settings.ground_weight)
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
@@ -240,7 +239,14 @@ class TrackingQP:
         self.u[self.r_cone] = np.inf
         self._upper = np.triu(np.ones((nv, nv), dtype=bool))
         self._qdd_diag = self.P.reshape(-1)[: nv * (self.n + 1) : self.n + 1]  # a view: P_ii, i < nv
-        self._lower6 = np.tril_indices(6, -1)
+        # flat indices into A of the root block's lower triangle and of its mirror
+        low_r, low_c = np.tril_indices(6, -1)
+        self._A_flat = self.A.reshape(-1)  # a view
+        self._lower6, self._upper6 = low_r * self.n + low_c, low_c * self.n + low_r
+        # the contiguous blocks also as slices, which write faster than index arrays
+        self._cone = slice(self.n_eom, self.n_eom + c.n_rows)
+        self._force = slice(self.n_eom + c.n_rows, self.n_eom + c.n_rows + c.n_lambda)
+        self._lam = slice(nv, nv + c.n_lambda)
 
     # --- a step in stages (public so that the benchmark can time them) -------------------------
 
@@ -285,27 +291,30 @@ class TrackingQP:
 
     def assemble(self, q, v, q_ref, v_ref, a_ref, active, dt: float) -> None:
         """Fill the dense buffers P, q, A, l, u (fixed patterns) for this step."""
-        nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
-        c.update(self.kin, np.asarray(active, dtype=bool), dt)
+        nv, s, c, d, A = self.model.nv, self.settings, self.contacts, self.data, self.A
+        active = np.asarray(active, dtype=bool)
+        c.update(self.kin, active, dt)
         qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
         # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
-        E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, np.asarray(active, dtype=bool))
+        E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, active)
         np.matmul(E.T, E, out=self.P[:nv, :nv])
         self._qdd_diag += s.weight
         self.q[:nv] = -(E.T @ r) - s.weight * qdd_d
         # EoM rows divided by the total mass: accelerations, alike in size to the other rows
-        inv_m, e = self._eom_scale, self.n_eom
+        inv_m, e, cone, lam = self._eom_scale, self.n_eom, self._cone, self._lam
         if e == 6:
-            self.A[:6, :nv] = d.M[:6] * inv_m
-            self.A[self._lower6] = self.A[self._lower6[::-1]]  # crba fills the upper triangle only
-            self.A[:6, self.c_lam] = c.gen_rows[:, :6].T * (-s.force_scale * inv_m)
+            np.multiply(d.M[:6], inv_m, out=A[:6, :nv])
+            self._A_flat.put(
+                self._lower6, self._A_flat.take(self._upper6)
+            )  # crba fills the upper triangle only
+            np.multiply(c.gen_rows[:, :6].T, -s.force_scale * inv_m, out=A[:6, lam])
         else:
-            self.A[:nv, :nv] = np.where(self._upper, d.M, d.M.T) * inv_m
-            self.A[:nv, self.c_lam] = c.gen_rows.T * (-s.force_scale * inv_m)
+            A[:nv, :nv] = np.where(self._upper, d.M, d.M.T) * inv_m
+            np.multiply(c.gen_rows.T, -s.force_scale * inv_m, out=A[:nv, lam])
         self.l[:e] = self.u[:e] = d.nle[:e] * -inv_m
-        self.A[self.r_cone, :nv] = c.cone_rows
-        self.l[self.r_cone] = c.cone_lower + s.margin
-        self.u[self.r_force] = c.force_upper / s.force_scale
+        A[cone, :nv] = c.cone_rows
+        np.add(c.cone_lower, s.margin, out=self.l[cone])
+        np.divide(c.force_upper, s.force_scale, out=self.u[self._force])
 
     def _end_effector_terms(self, v, q_ref, v_ref, a_ref, active) -> tuple[np.ndarray, np.ndarray]:
         """Weighted rows sqrt(w) J_k (6K, nv) and targets sqrt(w) (pdd_k,d - dJ_k v) (6K,).
@@ -319,29 +328,35 @@ class TrackingQP:
         if not self._ee_frames:
             return self._ee_rows, self._ee_drift
         pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
-        rows, drift, err = self._ee_rows, self._ee_drift, self._ee_err
+        rows, rates, err = self._ee_rows, self._ee_rates, self._ee_err
+        vel_ref, acc_ref = self._ee_vel_ref, self._ee_acc_ref
         lwa = pin.LOCAL_WORLD_ALIGNED
-        grounded = []
         for i, f in enumerate(self._ee_frames):
             k = slice(6 * i, 6 * i + 6)
             now, target = pin.updateFramePlacement(m, d, f), pin.updateFramePlacement(m, dr, f)
             rows[k] = pin.getFrameJacobian(m, d, f, lwa)
-            drift[k] = pin.getFrameJacobianTimeVariation(m, d, f, lwa) @ v
+            rates[k] = pin.getFrameJacobianTimeVariation(m, d, f, lwa)
             err[6 * i : 6 * i + 3] = target.translation - now.translation
             err[6 * i + 3 : 6 * i + 6] = pin.log3(target.rotation @ now.rotation.T)
-            self._ee_vel_ref[k] = pin.getFrameVelocity(m, dr, f, lwa).vector
-            self._ee_acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
-            points = self._ee_force_points[i]
-            if s.ground_feet and points is not None:
-                down = points[active[self._ee_force_sources[i]]]
-                if len(down):
-                    err[6 * i + 2] = self.contacts.ground - self.kin.position[down, 2].min()
-                    self._ee_vel_ref[6 * i + 2] = self._ee_acc_ref[6 * i + 2] = 0.0
-                    grounded.append(6 * i + 2)
-        a_des = self._ee_acc_ref + s.ee_kp * err + s.ee_kd * (self._ee_vel_ref - rows @ v)
+            vel_ref[k] = pin.getFrameVelocity(m, dr, f, lwa).vector
+            acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
         sw = self._ee_sqrt_w.copy()
-        sw[grounded] = self._ground_sqrt_w
-        return rows * sw[:, None], sw * (a_des - drift)
+        if s.ground_feet:
+            self._ground_feet(active, err, vel_ref, acc_ref, sw)
+        a_des = acc_ref + s.ee_kp * err + s.ee_kd * (vel_ref - rows @ v)
+        return rows * sw[:, None], sw * (a_des - rates @ v)
+
+    def _ground_feet(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
+        """A foot end effector with force points down aims its height row (weight `ground_weight`)
+        so that its lowest down point is on the ground, at rest."""
+        height, down = self.kin.motion[:, 2].tolist(), active.tolist()
+        for i, pairs in self._ee_feet:
+            heights = [height[p] for p, source in pairs if down[source]]
+            if heights:
+                z = 6 * i + 2
+                err[z] = self.contacts.ground - min(heights)
+                vel_ref[z] = acc_ref[z] = 0.0
+                sqrt_w[z] = self._ground_sqrt_w
 
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
         """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure. The
