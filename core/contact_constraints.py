@@ -27,6 +27,8 @@ from .cones import friction_pyramid
 from .contact_cases import ContactLayout
 from .point_kinematics import PointKinematics, Projector
 
+_MINUS_ONES = -np.ones(3)  # rate @ this = -rate.sum(1)
+
 
 @dataclass(frozen=True)
 class ForceLimits:
@@ -132,8 +134,12 @@ class FootContacts:
         lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active.take(self._row_source)
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
-        rate = n * (case.stiffness * (pos - self.anchor) + case.damping * vel) + dn * vel
-        lower = -rate.sum(1) - drift[nl:]
+        rate = pos - self.anchor  # in place from here: fewer numpy calls on small arrays
+        rate *= case.stiffness
+        rate += case.damping * vel
+        rate *= n
+        rate += dn * vel
+        lower = rate @ _MINUS_ONES - drift[nl:]
         self.cone_rows = rows[nl:]
         # a site above the touch tolerance is free: its rows would only brake its way down
         self.cone_lower = np.where(lifted, -np.inf, lower)

@@ -103,8 +103,9 @@ class PointKinematics:
         [w]x v_O + a_O: both are K H (l, 1) with K (6, 4) linear in (v_O, w, a_O, alpha) but for
         the [w]x ([w]x, v_O) it adds."""
         maps, nv = self._motion_maps, self.J.shape[1]
+        placements = data.oMi
         for g, j in enumerate(self.bodies):
-            maps[g, :4] = data.oMi[j].homogeneous
+            maps[g, :4] = placements[j].homogeneous
         self.J = data.J
         tb = (np.concatenate([self.J, data.dJ]) * v) @ self._mask_t  # (12, G)
         self.twist, self.bias = tb[:6].T, tb[6:].T
@@ -135,17 +136,20 @@ class Projector:
     def __init__(self, kin: PointKinematics, points: np.ndarray) -> None:
         self.kin = kin
         self.points = np.asarray(points, dtype=int)
-        self._mask = kin.point_mask[self.points]
-        nv, g = kin.point_mask.shape[1], len(kin.bodies)
-        self._drift_at = np.arange(len(self.points)) * (nv + g) + nv + kin.body_of[self.points]
+        nv, g, r = kin.point_mask.shape[1], len(kin.bodies), np.arange(len(self.points))
+        # the support columns of each row's point, and of the extra columns its own body's
+        self._mask = np.concatenate([kin.point_mask[self.points], np.zeros((len(r), g))], axis=1)
+        self._mask[r, nv + kin.body_of[self.points]] = 1.0
+        self._nv, self._drift_at = nv, r * (nv + g) + nv + kin.body_of[self.points]
         self.motion = kin.motion[self.points]
 
     def project(self, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Also keeps the points' rows of `kin.motion` in `motion` (R, 10)."""
         self.motion = self.kin.motion.take(self.points, axis=0)
-        outer = (self.motion[:, :4, None] * directions[:, None, :]).reshape(-1, 12)
+        outer = (self.motion[:, :4, None] @ directions[:, None, :]).reshape(-1, 12)
         both = outer @ self.kin.wrench_map
-        return both[:, : self._mask.shape[1]] * self._mask, both.take(self._drift_at)
+        both *= self._mask
+        return both[:, : self._nv], both.take(self._drift_at)
 
 
 # the unit wrench [n, p x n] of n at p is linear in outer(p_h, n), p_h = (p, 1): flattened

@@ -227,6 +227,7 @@ class TrackingQP:
         self._bound_col = np.full(self.m, -1)  # per row of one variable's bounds that variable, else -1
         self._bound_col[self.r_force] = self.c_lam
         self._bound_col[self.r_bound] = self.bounds.v_index
+        self._one_var_row, self._other_row = self._bound_col >= 0, self._bound_col < 0
         if full:
             self.A[6 + np.arange(nv - 6), self.c_tau] = -s.torque_scale / self._mass
         self.q, self.l, self.u = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m)
@@ -237,6 +238,11 @@ class TrackingQP:
             np.maximum(high - s.margin, mid),
         )
         self.u[self.r_cone] = np.inf
+        self._relax_groups = [  # constraint groups relaxed in turn when a solve fails
+            (name, rows)
+            for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound))
+            if len(rows)
+        ]
         self._upper = np.triu(np.ones((nv, nv), dtype=bool))
         self._qdd_diag = self.P.reshape(-1)[: nv * (self.n + 1) : self.n + 1]  # a view: P_ii, i < nv
         # flat indices into A of the root block's lower triangle and of its mirror
@@ -361,11 +367,7 @@ class TrackingQP:
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
         """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure. The
         groups named in `drop` are relaxed from the start."""
-        groups = [
-            (name, rows)
-            for name, rows in (("velocity_cones", self.r_cone), ("joint_bounds", self.r_bound))
-            if len(rows)
-        ]
+        groups = self._relax_groups
         l, u = self.l.copy(), self.u.copy()
         self._bounds_used = (l, u)
         relaxed = tuple(name for name, _ in groups if name in drop)
@@ -401,7 +403,7 @@ class TrackingQP:
                 break
             # a touched bound row fixes its variable's change, which the least change has to make
             # anyway; the other rows (the root's equalities always among them) are met on the rest
-            fixed, rows = touched & (col >= 0), touched & (col < 0)
+            fixed, rows = touched & self._one_var_row, touched & self._other_row
             step, free = np.zeros(self.n), np.ones(self.n, dtype=bool)
             step[col[fixed]] = gap[fixed]
             free[col[fixed]] = False
