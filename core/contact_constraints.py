@@ -91,9 +91,7 @@ class FootContacts:
         self._heading_t = heading_matrix(
             np.concatenate([gen_local, layout.row_normal]), feet, n_feet
         ).T.copy()
-        self._diff = np.zeros((n_feet, len(self.joints)))  # heel -> toe of each foot
-        self._diff[np.arange(n_feet), self.toe_point] = 1.0
-        self._diff[np.arange(n_feet), self.heel_point] = -1.0
+        self._ends = np.concatenate([self.toe_point, self.heel_point])
         self._force_idx = layout.force_points
         self._row_source = np.array([layout.sites[s].source for s in layout.row_site], dtype=int)
         self._dir_basis = np.zeros((2, 2 * n_feet + 1))  # rows: heading (cos, sin, ..., 1), its rate
@@ -120,7 +118,7 @@ class FootContacts:
         down = dt / lim.ramp_off if lim.ramp_off > 0 else 1.0
         step = np.where(active.take(self._force_idx), up, -down)
         self.activation = np.minimum(np.maximum(self.activation + step, 0.0), 1.0)
-        self._dir_basis[:, :-1] = _headings((self._diff @ kin.motion).tolist())
+        self._dir_basis[:, :-1] = _headings(kin.motion.take(self._ends, axis=0).tolist())
         both = self._dir_basis @ self._heading_t  # (2, 3R): directions, their rates
         dirs = both[0].reshape(-1, 3)
         rows, drift = self._projector.project(dirs)
@@ -150,11 +148,14 @@ class FootContacts:
 
 
 def _headings(ends: list[list[float]]) -> list[list[float]]:
-    """Per foot, from its heel -> toe differences of (p, 1), p_dot (world, [m], [m/s]): the rows
-    [cos, sin, ...] and [-sin, cos, ...] * yaw rate [1/s] of its heading on the ground. A foot is
-    two numbers: Python floats cost less than numpy calls here."""
+    """From the `PointKinematics.motion` rows of the toes, then of the heels: per foot, the
+    rows [cos, sin, ...] and [-sin, cos, ...] * yaw rate [1/s] of its heading (heel -> toe) on the
+    ground. A foot is two numbers: Python floats cost less than numpy calls here."""
     cs, rate = [], []
-    for fx, fy, _, _, dx, dy, *_ in ends:
+    n = len(ends) // 2
+    for toe, heel in zip(ends[:n], ends[n:], strict=True):
+        fx, fy = toe[0] - heel[0], toe[1] - heel[1]  # world x, y [m]
+        dx, dy = toe[4] - heel[4], toe[5] - heel[5]  # their rates [m/s]
         norm2 = max(fx * fx + fy * fy, 1e-12)
         root = math.sqrt(norm2)
         c, s = fx / root, fy / root
