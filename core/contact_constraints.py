@@ -144,7 +144,7 @@ class FootContacts:
 
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""
-        return (self.gen_dirs * lam[:, None]).reshape(-1, self.sides, 3).sum(1)
+        return (lam.reshape(-1, 1, self.sides) @ self.gen_dirs.reshape(-1, self.sides, 3))[:, 0]
 
 
 def _headings(ends: list[list[float]]) -> list[list[float]]:
