@@ -28,6 +28,7 @@ from .contact_cases import ContactLayout
 from .point_kinematics import PointKinematics, Projector
 
 _MINUS_ONES = -np.ones(3)  # rate @ this = -rate.sum(1)
+_GATE = np.array([1.0, 0.0])  # the force gate at its two heights, linear between, flat outside
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,9 @@ class FootContacts:
     def __init__(self, layout: ContactLayout, limits: ForceLimits, body_weight: float, ground: float = 0.0):
         self.layout, self.limits, self.ground = layout, limits, ground
         self.max_force = limits.max_body_weights * body_weight
-        self._inv_gap_band = 1.0 / max(limits.gap_zero - limits.gap_full, 1e-9)
+        top = ground + limits.gap_zero
+        # world heights [m] of a force point where its gate is 1 and where it is 0
+        self._gate_heights = np.array([top - max(limits.gap_zero - limits.gap_full, 1e-9), top])
         case, pts = layout.case, layout.points
         force = [pts[i] for i in layout.force_points]
         ends = [pts[i] for i in layout.toe] + [pts[i] for i in layout.heel]
@@ -124,8 +127,8 @@ class FootContacts:
         rows, drift = self._projector.project(dirs)
         at = self._projector.motion  # per row (p, 1), p_dot, bias acceleration of its point
         self.gen_dirs, self.gen_rows = dirs[:nl], rows[:nl]
-        height = kin.motion[: len(self.activation), 2] - self.ground  # force points come first
-        gate = np.minimum(np.maximum((lim.gap_zero - height) * self._inv_gap_band, 0.0), 1.0)
+        height = kin.motion[: len(self.activation), 2]  # force points come first
+        gate = np.interp(height, self._gate_heights, _GATE)
         self.force_upper = (self.activation * gate * self.max_force).repeat(self.sides)
         # velocity cones; anchors follow points that are off or not touching
         pos, vel = at[nl:, :3], at[nl:, 4:7]

@@ -169,7 +169,8 @@ class TrackingQP:
         self._ee_frames = [end_effectors[r] for r in roles]
         self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
         n_ee = 6 * len(roles)
-        self._ee_rows, self._ee_rates = np.zeros((n_ee, model.nv)), np.zeros((n_ee, model.nv))  # J_k, dJ_k
+        self._ee_jac = np.zeros((2 * n_ee, model.nv))  # J_k, then dJ_k
+        self._ee_rows, self._ee_rates = self._ee_jac[:n_ee], self._ee_jac[n_ee:]
         self._ee_drift = np.zeros(n_ee)
         self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
         # per foot end effector: its index and its force points as (index in PointKinematics, where
@@ -349,8 +350,10 @@ class TrackingQP:
         sw = self._ee_sqrt_w.copy()
         if s.ground_feet:
             self._ground_feet(active, err, vel_ref, acc_ref, sw)
-        a_des = acc_ref + s.ee_kp * err + s.ee_kd * (vel_ref - rows @ v)
-        return rows * sw[:, None], sw * (a_des - rates @ v)
+        jv, n = self._ee_jac @ v, len(err)
+        vel, drift = jv[:n], jv[n:]  # J_k v, dJ_k v
+        a_des = acc_ref + s.ee_kp * err + s.ee_kd * (vel_ref - vel)
+        return rows * sw[:, None], sw * (a_des - drift)
 
     def _ground_feet(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
         """A foot end effector with force points down aims its height row (weight `ground_weight`)
@@ -394,9 +397,10 @@ class TrackingQP:
         rows it touches or crosses (equalities, and inequalities within `tol` of a bound), so that
         the equations of motion, the cones and lambda >= 0 hold to round-off. A cheap exact polish."""
         A, tol, col = self.A, 1e-6, self._bound_col
+        near_l, near_u = l + tol, u - tol
         for _ in range(rounds):
             ax = A @ x
-            low, high = ax < l + tol, ax > u - tol
+            low, high = ax < near_l, ax > near_u
             touched = low | high
             gap = np.where(low, l, u) - ax
             if not touched.any() or np.abs(gap[touched]).max() < 1e-10:
@@ -405,8 +409,9 @@ class TrackingQP:
             # anyway; the other rows (the root's equalities always among them) are met on the rest
             fixed, rows = touched & self._one_var_row, touched & self._other_row
             step, free = np.zeros(self.n), np.ones(self.n, dtype=bool)
-            step[col[fixed]] = gap[fixed]
-            free[col[fixed]] = False
+            fixed_cols = col[fixed]
+            step[fixed_cols] = gap[fixed]
+            free[fixed_cols] = False
             a = A[rows]
             step[free] = _min_norm_solution(a[:, free], gap[rows] - a @ step)
             x = x + step
@@ -419,7 +424,7 @@ class TrackingQP:
         if res.solved:
             x = self._onto_active_set(x, *self._bounds_used)
         qdd = x[:nv].copy()
-        lam = np.minimum(np.maximum(x[self.c_lam] * s.force_scale, 0.0), c.force_upper)
+        lam = np.minimum(np.maximum(x[self._lam] * s.force_scale, 0.0), c.force_upper)
         gen_force = lam @ c.gen_rows  # J_c^T f
         # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
         # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
