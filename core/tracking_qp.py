@@ -171,14 +171,13 @@ class TrackingQP:
         n_ee = 6 * len(roles)
         self._ee_jac = np.zeros((2 * n_ee, model.nv))  # J_k, then dJ_k
         self._ee_rows, self._ee_rates = self._ee_jac[:n_ee], self._ee_jac[n_ee:]
-        self._ee_drift = np.zeros(n_ee)
         self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
         # per foot end effector: its index and its force points as (index in PointKinematics, where
         # they come first; index among the schedule's points)
+        feet = {i: r.removesuffix("_foot") for i, r in enumerate(roles) if r.endswith("_foot")}
         self._ee_feet = [
             (i, [(p, int(j)) for p, j in enumerate(layout.force_points) if layout.points[j].foot == foot])
-            for i, foot in enumerate(r.removesuffix("_foot") for r in roles)
-            if roles[i].endswith("_foot")
+            for i, foot in feet.items()
         ]
         self._ground_sqrt_w = np.sqrt(settings.ground_weight)
         self.kin = PointKinematics(model, c.joints, c.local)
@@ -311,9 +310,8 @@ class TrackingQP:
         inv_m, e, cone, lam = self._eom_scale, self.n_eom, self._cone, self._lam
         if e == 6:
             np.multiply(d.M[:6], inv_m, out=A[:6, :nv])
-            self._A_flat.put(
-                self._lower6, self._A_flat.take(self._upper6)
-            )  # crba fills the upper triangle only
+            # crba fills the upper triangle only
+            self._A_flat.put(self._lower6, self._A_flat.take(self._upper6))
             np.multiply(c.gen_rows[:, :6].T, -s.force_scale * inv_m, out=A[:6, lam])
         else:
             A[:nv, :nv] = np.where(self._upper, d.M, d.M.T) * inv_m
@@ -333,7 +331,7 @@ class TrackingQP:
         """
         m, d, dr, s = self.model, self.data, self.data_ref, self.settings
         if not self._ee_frames:
-            return self._ee_rows, self._ee_drift
+            return self._ee_rows, self._ee_err  # (0, nv), (0,)
         pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
         rows, rates, err = self._ee_rows, self._ee_rates, self._ee_err
         vel_ref, acc_ref = self._ee_vel_ref, self._ee_acc_ref
