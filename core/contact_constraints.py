@@ -18,6 +18,7 @@ is linear in the per-foot heading (cos, sin) and is one product with a constant 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,8 @@ from .cones import friction_pyramid
 from .contact_cases import ContactLayout
 from .point_kinematics import PointKinematics, Projector
 
-_QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (cos, sin) @ this = (-sin, cos)
+_MINUS_ONES = -np.ones(3)  # rate @ this = -rate.sum(1)
+_GATE = np.array([1.0, 0.0])  # the force gate at its two heights, linear between, flat outside
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,9 @@ class FootContacts:
     def __init__(self, layout: ContactLayout, limits: ForceLimits, body_weight: float, ground: float = 0.0):
         self.layout, self.limits, self.ground = layout, limits, ground
         self.max_force = limits.max_body_weights * body_weight
-        self._inv_gap_band = 1.0 / max(limits.gap_zero - limits.gap_full, 1e-9)
+        top = ground + limits.gap_zero
+        # world heights [m] of a force point where its gate is 1 and where it is 0
+        self._gate_heights = np.array([top - max(limits.gap_zero - limits.gap_full, 1e-9), top])
         case, pts = layout.case, layout.points
         force = [pts[i] for i in layout.force_points]
         ends = [pts[i] for i in layout.toe] + [pts[i] for i in layout.heel]
@@ -90,9 +94,7 @@ class FootContacts:
         self._heading_t = heading_matrix(
             np.concatenate([gen_local, layout.row_normal]), feet, n_feet
         ).T.copy()
-        self._diff = np.zeros((n_feet, len(self.joints)))  # heel -> toe of each foot
-        self._diff[np.arange(n_feet), self.toe_point] = 1.0
-        self._diff[np.arange(n_feet), self.heel_point] = -1.0
+        self._ends = np.concatenate([self.toe_point, self.heel_point])
         self._force_idx = layout.force_points
         self._row_source = np.array([layout.sites[s].source for s in layout.row_site], dtype=int)
         self._dir_basis = np.zeros((2, 2 * n_feet + 1))  # rows: heading (cos, sin, ..., 1), its rate
@@ -117,35 +119,50 @@ class FootContacts:
         lim, case, nl = self.limits, self.layout.case, self.n_lambda
         up = dt / lim.ramp_on if lim.ramp_on > 0 else 1.0
         down = dt / lim.ramp_off if lim.ramp_off > 0 else 1.0
-        step = np.where(active[self._force_idx], up, -down)
+        step = np.where(active.take(self._force_idx), up, -down)
         self.activation = np.minimum(np.maximum(self.activation + step, 0.0), 1.0)
-        # per-foot heading (cos, sin) of heel -> toe; its rate is yaw_rate * (-sin, cos)
-        f = (self._diff @ kin.position)[:, :2]
-        df = (self._diff @ kin.velocity)[:, :2]
-        norm2 = np.maximum((f * f).sum(1), 1e-12)
-        cs = f / np.sqrt(norm2)[:, None]
-        left = cs @ _QUARTER_TURN
-        yaw_rate = (left * df).sum(1) * np.sqrt(1.0 / norm2)
-        self._dir_basis[0, :-1] = cs.reshape(-1)
-        self._dir_basis[1, :-1] = (left * yaw_rate[:, None]).reshape(-1)
+        self._dir_basis[:, :-1] = _headings(kin.motion.take(self._ends, axis=0).tolist())
         both = self._dir_basis @ self._heading_t  # (2, 3R): directions, their rates
         dirs = both[0].reshape(-1, 3)
         rows, drift = self._projector.project(dirs)
+        at = self._projector.motion  # per row (p, 1), p_dot, bias acceleration of its point
         self.gen_dirs, self.gen_rows = dirs[:nl], rows[:nl]
-        height = kin.position[: len(self.activation), 2] - self.ground  # force points come first
-        gate = np.minimum(np.maximum((lim.gap_zero - height) * self._inv_gap_band, 0.0), 1.0)
-        self.force_upper = np.repeat(self.activation * gate * self.max_force, self.sides)
+        height = kin.motion[: len(self.activation), 2]  # force points come first
+        gate = np.interp(height, self._gate_heights, _GATE)
+        self.force_upper = (self.activation * gate * self.max_force).repeat(self.sides)
         # velocity cones; anchors follow points that are off or not touching
-        pos, vel = kin.position[self.row_point], kin.velocity[self.row_point]
-        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active[self._row_source]
+        pos, vel = at[nl:, :3], at[nl:, 4:7]
+        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active.take(self._row_source)
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
-        rate = n * (case.stiffness * (pos - self.anchor) + case.damping * vel) + dn * vel
-        lower = -rate.sum(1) - drift[nl:]
+        rate = pos - self.anchor  # in place from here: fewer numpy calls on small arrays
+        rate *= case.stiffness
+        rate += case.damping * vel
+        rate *= n
+        rate += dn * vel
+        lower = rate @ _MINUS_ONES - drift[nl:]
         self.cone_rows = rows[nl:]
         # a site above the touch tolerance is free: its rows would only brake its way down
         self.cone_lower = np.where(lifted, -np.inf, lower)
 
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""
-        return (self.gen_dirs * lam[:, None]).reshape(-1, self.sides, 3).sum(1)
+        return (lam.reshape(-1, 1, self.sides) @ self.gen_dirs.reshape(-1, self.sides, 3))[:, 0]
+
+
+def _headings(ends: list[list[float]]) -> list[list[float]]:
+    """From the `PointKinematics.motion` rows of the toes, then of the heels: per foot, the
+    rows [cos, sin, ...] and [-sin, cos, ...] * yaw rate [1/s] of its heading (heel -> toe) on the
+    ground. A foot is two numbers: Python floats cost less than numpy calls here."""
+    cs, rate = [], []
+    n = len(ends) // 2
+    for toe, heel in zip(ends[:n], ends[n:], strict=True):
+        fx, fy = toe[0] - heel[0], toe[1] - heel[1]  # world x, y [m]
+        dx, dy = toe[4] - heel[4], toe[5] - heel[5]  # their rates [m/s]
+        norm2 = max(fx * fx + fy * fy, 1e-12)
+        root = math.sqrt(norm2)
+        c, s = fx / root, fy / root
+        yaw_rate = (-s * dx + c * dy) * math.sqrt(1.0 / norm2)
+        cs += (c, s)
+        rate += (-s * yaw_rate, c * yaw_rate)
+    return [cs, rate]
