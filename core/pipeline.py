@@ -15,14 +15,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .character import Character, build_character
 from .contact_cases import build_layout, load_case
 from .contact_schedule import ContactSchedule, detect_contacts
-from .footstep_planner import BalancePlanner, load_planner_settings
+from .footstep_planner import BalancePlanner, Retiming, load_planner_settings
 from .input_checks import check_motion, floor_frames, pass_through
 from .metrics import before_after, motion_series, tracking_series
 from .motion import Motion
@@ -70,6 +70,7 @@ class CleanResult:
     simulation: SimulationResult
     first_frame: int  # index into `motion` of the first simulated frame
     seconds: dict[str, float]  # wall time per stage
+    retimed: list[Retiming] = field(default_factory=list)  # touchdowns the planner moved
 
     def metrics(self) -> dict:
         """Before (the reference) and after (the simulation) on the same frames, and the tracking
@@ -102,6 +103,10 @@ class CleanResult:
             "failed_frames": [int(f + offset) for f in sim.failed],
             "floor_frames": [int(f + offset) for f in sim.passed],
             "relaxed_frames": {str(f + offset): groups for f, groups in sim.relaxed.items()},
+            "retimed_steps": [  # touchdowns moved: frame of the mocap's, foot, frames later (< 0 earlier)
+                {"touchdown": int(r.touchdown + offset), "side": r.side, "frames": int(r.frames)}
+                for r in self.retimed
+            ],
             "max_eom_residual": float(sim.eom_residual.max()),
             "max_cone_violation": float(sim.cone_violation.max()),
             "mean_iterations_per_frame": float(sim.iterations.mean()),
@@ -191,6 +196,7 @@ class Cleaner:
             self.simulation.result,
             self.first_frame,
             dict(self.seconds),
+            [] if self.simulation.planner is None else list(self.simulation.planner.record.retimed),
         )
 
 

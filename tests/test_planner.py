@@ -231,9 +231,16 @@ def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
     (It moves no push limit of bench/bench_push.py and changes none of the shared clips.)"""
     motion = walk(None)
     frame = push_frame(motion)
-    sim = pushed(motion, "default", frame, 50.0 * direction(motion, frame, sideways=False))
-    planner = sim.planner
-    (moved,) = planner.record.retimed
+    cleaner = Cleaner(motion, CleanSettings())
+    sim, planner = cleaner.simulation, cleaner.simulation.planner
+    sim.advance(frame)
+    sim.push(50.0 * direction(motion, frame, sideways=False))
+    while not cleaner.done:
+        cleaner.advance(50)
+    moved = planner.record.retimed[0]
+    listed = cleaner.result().report(metrics=False)["retimed_steps"][0]  # what the user is told
+    touchdown = moved.touchdown + motion.frame_start
+    assert listed == {"touchdown": touchdown, "side": "right", "frames": moved.frames}
     assert moved.side == "right" and moved.frames > 0
     new = moved.touchdown + moved.frames
     down = planner.foot_down["right"]
