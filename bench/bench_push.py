@@ -25,7 +25,6 @@ import numpy as np
 from foot_contact_physics.core.motion import Motion
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk
-from foot_contact_physics.core.simulate import Simulation
 
 
 def walk(clip: str | None) -> Motion:
@@ -40,19 +39,20 @@ def walk(clip: str | None) -> Motion:
 WINDOW = 1.0  # [s] after the push: the recovering steps
 
 
-def pushed(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> Simulation:
-    """The clean simulated to `frame`, pushed by `impulse` [N s, world] there, and run the window on."""
-    sim = Cleaner(motion, CleanSettings(planner=planner)).simulation
-    sim.advance(frame)
+def pushed(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> Cleaner:
+    """The clean simulated to `frame`, pushed by `impulse` [N s, world] there, and run the window on
+    (`advance` it further to the end for its result)."""
+    cleaner = Cleaner(motion, CleanSettings(planner=planner))
+    cleaner.advance(frame)
     if np.any(impulse):
-        sim.push(impulse)
-    sim.advance(int(WINDOW * motion.fps))
-    return sim
+        cleaner.simulation.push(impulse)
+    cleaner.advance(int(WINDOW * motion.fps))
+    return cleaner
 
 
 def resyncs_after(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> set[int]:
     """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame`."""
-    return {f for f in pushed(motion, planner, frame, impulse).result.resynced if f >= frame}
+    return {f for f in pushed(motion, planner, frame, impulse).simulation.result.resynced if f >= frame}
 
 
 def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:

@@ -214,7 +214,7 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     motion = walk(None)
     frame = push_frame(motion)
     left = direction(motion, frame, sideways=True)
-    sim = pushed(motion, "default", frame, 40.0 * left)
+    sim = pushed(motion, "default", frame, 40.0 * left).simulation
     resynced = {f for f in sim.result.resynced if f >= frame}
     assert resynced <= resyncs_after(motion, "default", frame, 0.0 * left)  # the push costs no fall
     landing = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
@@ -231,10 +231,8 @@ def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
     (It moves no push limit of bench/bench_push.py and changes none of the shared clips.)"""
     motion = walk(None)
     frame = push_frame(motion)
-    cleaner = Cleaner(motion, CleanSettings())
+    cleaner = pushed(motion, "default", frame, 50.0 * direction(motion, frame, sideways=False))
     sim, planner = cleaner.simulation, cleaner.simulation.planner
-    sim.advance(frame)
-    sim.push(50.0 * direction(motion, frame, sideways=False))
     while not cleaner.done:
         cleaner.advance(50)
     moved = planner.record.retimed[0]
