@@ -22,10 +22,10 @@ import os
 import platform
 
 import numpy as np
-import pinocchio as pin
 
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk, turn_window
+from foot_contact_physics.core.simulate import point_trajectories
 
 FPS = 30.0
 TURN_DEG, TURN_SECONDS = 90.0, 0.5
@@ -40,18 +40,12 @@ def pivot_clip():
 
 def foot_tracks(cleaner: Cleaner, q: np.ndarray, side: str = "left") -> dict[str, np.ndarray]:
     """World positions (F, n, 3) [m] of a foot's points, and (F, 3) of its toe and heel points."""
-    model, layout = cleaner.character.model, cleaner.simulation.layout
-    data = model.createData()
-    points = [p for p in layout.points if p.foot == side]
+    layout = cleaner.simulation.layout
     foot = layout.feet.index(side)
-    ends = {"toe": layout.points[layout.toe[foot]], "heel": layout.points[layout.heel[foot]]}
-    out = {"points": [], "toe": [], "heel": []}
-    for frame in q:
-        pin.forwardKinematics(model, data, frame)
-        out["points"].append([data.oMi[p.joint].act(p.local) for p in points])
-        for end, point in ends.items():
-            out[end].append(data.oMi[point.joint].act(point.local))
-    return {k: np.asarray(v) for k, v in out.items()}
+    points = [p for p in layout.points if p.foot == side]
+    ends = [layout.points[layout.toe[foot]], layout.points[layout.heel[foot]]]
+    tracks = point_trajectories(cleaner.character.model, q, tuple(points + ends))
+    return {"points": tracks[:, : len(points)], "toe": tracks[:, -2], "heel": tracks[:, -1]}
 
 
 def heading(toe: np.ndarray, heel: np.ndarray) -> np.ndarray:
