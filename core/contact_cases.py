@@ -128,7 +128,8 @@ def load_case(name_or_path: str | Path = "case1") -> ContactCase:
 
 @dataclass(frozen=True)
 class ConeSite:
-    """Where velocity-cone rows act: `local` (3,) [m] on joint `joint`; switched by point `source`."""
+    """Where velocity-cone rows act: `local` (3,) [m] on joint `joint`; switched by point `source`.
+    The site touches the ground when it, or one of the points `touch` (layout indices), does."""
 
     joint: int
     local: np.ndarray
@@ -137,6 +138,7 @@ class ConeSite:
     opening_deg: float
     sides: int
     name: str
+    touch: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -206,7 +208,17 @@ def _foot_sites(
             p = points[i]
             outline = [points[b].local for b in by_kind["boundary"] if points[b].joint == p.joint]
             local = pivot_location(np.array(outline).reshape(-1, 3), p.local, case.pivot_radius)
-            sites.append(ConeSite(p.joint, local, foot, i, case.pivot_opening, case.pivot_sides, p.name))
+            # the hull's centroid rises when the foot rolls onto an edge that still stands: the
+            # site touches while any sole point around it does, so its cone keeps the pivot
+            sole = [
+                b
+                for b in by_kind["boundary"] + by_kind["contact"]
+                if points[b].joint == p.joint
+                and np.linalg.norm(points[b].local - p.local) <= case.pivot_radius
+            ]
+            sites.append(
+                ConeSite(p.joint, local, foot, i, case.pivot_opening, case.pivot_sides, p.name, tuple(sole))
+            )
     if case.boundary_where is not None:
         for b in by_kind["boundary"]:
             p = points[b]

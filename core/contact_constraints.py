@@ -73,12 +73,10 @@ class FootContacts:
         case, pts = layout.case, layout.points
         force = [pts[i] for i in layout.force_points]
         ends = [pts[i] for i in layout.toe] + [pts[i] for i in layout.heel]
-        self.joints = np.array(
-            [p.joint for p in force] + [s.joint for s in layout.sites] + [p.joint for p in ends]
-        )
-        self.local = np.array(
-            [p.local for p in force] + [s.local for s in layout.sites] + [p.local for p in ends]
-        )
+        kinematic = [*force, *layout.sites, *ends]
+        self._touch = _touch_points(layout, kinematic)  # appends the points not listed yet
+        self.joints = np.array([p.joint for p in kinematic])
+        self.local = np.array([p.local for p in kinematic])
         n_f, n_s, n_feet = len(force), len(layout.sites), len(layout.feet)
         self._site = n_f + np.arange(n_s)
         self.toe_point = n_f + n_s + np.arange(n_feet)
@@ -132,7 +130,9 @@ class FootContacts:
         self.force_upper = (self.activation * gate * self.max_force).repeat(self.sides)
         # velocity cones; anchors follow points that are off or not touching
         pos, vel = at[nl:, :3], at[nl:, 4:7]
-        lifted = (pos[:, 2] > self.ground + case.touch_tolerance) | ~active.take(self._row_source)
+        low = kin.motion[:, 2] <= self.ground + case.touch_tolerance
+        touching = (self._touch & low).any(axis=1).take(self.layout.row_site)
+        lifted = ~touching | ~active.take(self._row_source)
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
         rate = pos - self.anchor  # in place from here: fewer numpy calls on small arrays
@@ -148,6 +148,30 @@ class FootContacts:
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""
         return (lam.reshape(-1, 1, self.sides) @ self.gen_dirs.reshape(-1, self.sides, 3))[:, 0]
+
+
+def _touch_points(layout: ContactLayout, kinematic: list) -> np.ndarray:
+    """(S, K) bool: per cone site, the kinematic points whose touching makes it touch (itself and its
+    `touch` points). `kinematic` lists force points, then sites, then toes and heels; a touch point
+    that is neither a force point nor a site at the same place is appended to it (K grows)."""
+    force = list(layout.force_points)
+    n_f, n_s = len(force), len(layout.sites)
+    index: dict[int, int] = {}
+    for k, s in enumerate(layout.sites):  # a boundary or point cone sits on its point
+        if np.array_equal(s.local, layout.points[s.source].local):
+            index.setdefault(s.source, n_f + k)
+    index.update({p: k for k, p in enumerate(force)})
+    pairs = []
+    for k, s in enumerate(layout.sites):
+        pairs.append((k, n_f + k))
+        for p in s.touch:
+            if p not in index:
+                index[p] = len(kinematic)
+                kinematic.append(layout.points[p])
+            pairs.append((k, index[p]))
+    touch = np.zeros((n_s, len(kinematic)), dtype=bool)
+    touch[tuple(np.array(pairs).T)] = True
+    return touch
 
 
 def _headings(ends: list[list[float]]) -> list[list[float]]:

@@ -7,7 +7,8 @@ f. Failures are never silent: a step the QP cannot solve even relaxed, or a fall
 low or root too far from the tracked root for some frames), re-syncs the state to the reference,
 and every such frame is recorded in the result. Both rewind: the state re-syncs at the frame where
 the body began to drift away (the onset, else at the next frame) and the frames after it are
-simulated again, so that the result holds no falling poses. Passive frames (lying on the floor) are not
+simulated again, so that the result holds no falling poses; a drift still going at the clip's last
+frame counts as a fall there. Passive frames (lying on the floor) are not
 simulated: the reference passes through and the state starts again from it.
 """
 
@@ -213,7 +214,9 @@ class Simulation:
                 self._rewind(self._restart_frame(last))
                 return
             self.q, self.v = semi_implicit_euler(self.model, self.q, self.v, step.qdd, dt)
-        if self._fallen(last, q_b):
+        # a drift still going when the clip ends is undone like a fall: no later frame can show
+        # whether it recovers, and the result would end on it
+        if self._fallen(last, q_b) or (f == last and self._onset is not None):
             r.falls.append(f)
             self._rewind(self._restart_frame(last))
             return

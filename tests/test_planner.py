@@ -128,16 +128,15 @@ def test_leg_ik_reaches_moved_feet_and_leaves_the_rest(demo_cleaner):
 
 
 def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
-    """The mocap's planted feet slide; the planned ones must not (the pivot point holds still)."""
+    """The mocap's planted feet slide; the planned ones must not: the pivot point the plan holds
+    (its target: the mocap's pivot moved by the plan's foot shift) stays still. (The leg IK puts the
+    legs on it where they reach: test_leg_ik_reaches_moved_feet_and_leaves_the_rest.)"""
     sim = demo_cleaner.simulation
     planner = sim.planner
     n = demo_cleaner.reference.n_frames
-    model = demo_cleaner.character.model
-    data = model.createData()
-    plans, checked = {}, 0
+    checked = 0
     while not sim.done:
         sim.step()  # frame by frame: a rewind goes back and plans the frames again
-        plans[sim.frame] = planner.current()[0].copy()  # the plan of the frame it is at
     for i, side in enumerate(("left", "right")):
         down = planner.foot_down[side]
         starts = np.flatnonzero(np.diff(down.astype(int)) == 1) + 1
@@ -151,13 +150,9 @@ def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
             frames = range(start + 1, stop - 1)
             pivot = planner.pivots_ref[frames, i]
             k = planner.record.pivot[frames, i]  # the held pivot per frame
-            held = []
-            for f, kk in zip(frames, k, strict=True):
-                point = planner._pivots[side][kk]
-                pin.forwardKinematics(model, data, plans[f])
-                held.append(data.oMi[point.joint].act(point.local)[:2])
+            held = pivot[np.arange(len(k)), k, :2] + planner.record.foot_shift[frames, i]
             same = k[1:] == k[:-1]  # the same pivot from one frame to the next
-            held_steps = np.linalg.norm(np.diff(np.array(held), axis=0), axis=1)[same]
+            held_steps = np.linalg.norm(np.diff(held, axis=0), axis=1)[same]
             mocap_steps = np.linalg.norm(np.diff(pivot[np.arange(len(k)), k, :2], axis=0), axis=1)[same]
             if mocap_steps.sum() < 0.02:
                 continue

@@ -134,3 +134,22 @@ def test_a_fall_is_undone_from_where_the_drift_began():
     assert all(any(r < f for r in result.resynced) for f in result.falls)  # rewound before it
     away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
     assert away.max() < fall["distance"]  # the pose that fell is not in the result
+
+
+def test_a_drift_still_going_at_the_end_is_undone():
+    """A straight walk pushed sideways 6 frames before its end: the body drifts past the onset limit but not
+    yet as far as a fall: the end is seen as a fall, re-synced at the onset and simulated again, so
+    the clip does not end on the drift."""
+    cleaner = Cleaner(procedural_walk(seconds=3.0, turn_deg=0.0, skate=0.0, sink=0.0), CleanSettings())
+    sim, fall = cleaner.simulation, cleaner.simulation.settings["fall"]
+    n = cleaner.reference.n_frames
+    cleaner.advance(n - 6)
+    before = len(sim.result.resynced)
+    sim.push(np.array([0.0, 60.0, 0.0]))
+    cleaner.advance(n)
+    result = sim.result
+    assert [f for f in result.falls if f >= n - 6] == [n - 1]  # seen when the clip ended
+    after = result.resynced[before:]
+    assert after and n - 6 < after[0] < n - 1  # undone from the drift's onset
+    away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
+    assert away[n - 6 :].max() < fall["onset_distance"]

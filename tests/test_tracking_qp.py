@@ -278,3 +278,33 @@ def test_semi_implicit_euler_on_the_manifold(stand):
     assert abs(np.linalg.norm(q1[3:7]) - 1.0) < 1e-12
     _, vf = substep_frame(m, q, v, lambda q_, v_, i: a, 0.04, 4)
     np.testing.assert_allclose(vf, v + 0.04 * a)
+
+
+def test_a_pivot_cone_holds_while_its_foot_stands_rolled_on_an_edge(stand):
+    """Rolled 15 degrees about its outer edge, the left foot's toe and heel hull centroids rise above
+    the touch tolerance while that edge stays on the ground: the pivot cones keep their rows (the
+    foot still stands, so it must not slide), while the lifted inner edge's half-spaces have none."""
+    qp = stand.qp()
+    lay, tol = qp.contacts.layout, qp.contacts.layout.case.touch_tolerance
+    data = stand.model.createData()
+    pin.forwardKinematics(stand.model, data, stand.q0)
+    left, right = (data.oMi[stand.model.getJointId(ANKLES[s])].translation[1] for s in ("left", "right"))
+    outward = np.sign(left - right)
+    hinge = pin.SE3(pin.rpy.rpyToMatrix(-outward * np.radians(15.0), 0.0, 0.0), np.zeros(3))
+    edge = pin.SE3(np.eye(3), np.array([0.0, left + outward * 0.05, 0.0]))
+    root = edge * hinge * edge.inverse() * pin.XYZQUATToSE3(stand.q0[:7])
+    q = stand.q0.copy()
+    q[:7] = pin.SE3ToXYZQUAT(root)
+    v = np.zeros(stand.model.nv)
+    active = np.ones(len(stand.points), dtype=bool)
+    qp.reset(q, v, active)
+    qp.step(q, v, q, v, v, active, DT)
+    height = qp.kin.motion[:, 2]
+    n_force = len(lay.force_points)
+    for s, site in enumerate(lay.sites):
+        rows = qp.contacts.cone_lower[lay.row_site == s]
+        if site.name in ("left_toe", "left_heel"):
+            assert height[n_force + s] > tol + 0.005  # the centroid is off the ground ...
+            assert np.isfinite(rows).all()  # ... and its cone holds
+        elif site.name.startswith("left_b") and outward * (qp.kin.motion[n_force + s, 1] - left) < 0:
+            assert height[n_force + s] > tol and np.isinf(rows).all()  # the inner edge is lifted
