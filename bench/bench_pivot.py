@@ -6,7 +6,11 @@ in half a second, per contact case, as a markdown table.
 Clip: `procedural_walk` without skate or sink (fps 30): the left foot is planted through the turn and
 the mocap turns it about its ball. Over the turn's frames, per case:
 - yaw followed: the simulated left foot's change of heading (heel -> toe, on the ground) over the
-  reference's [%]; the claim is >= 80 % with Case 1 and < 20 % with Case 2 (the pivot is blocked);
+  reference's [%], summed over the frame steps that do not end in a re-sync (a re-sync puts the
+  foot back on the mocap's, which is not following); the claim is >= 80 % with Case 1 and < 20 %
+  with Case 2 (the pivot is blocked);
+- on the floor: the part of it turned in frame steps where the foot's lowest point stays within the
+  touch tolerance of the ground, i.e. pivoting on the floor rather than turning lifted [%];
 - toe and heel slip [mm]: horizontal path of the foot's toe and heel points over the frames in which the
   site stays within the case's touch tolerance of the ground (a lifted heel may swing, a touching one
   must not slide); the claim is < 5 mm;
@@ -69,18 +73,23 @@ def measure(case: str, planner: str | None) -> dict:
     span = slice(first, last + 1)
     ours, ref = foot_tracks(cleaner, sim.result.q[span]), foot_tracks(cleaner, cleaner.reference.q[span])
     ground, tolerance = cleaner.character.ground_height, sim.layout.case.touch_tolerance
-    turned = heading(ours["toe"], ours["heel"])
+    turned = np.diff(heading(ours["toe"], ours["heel"]))
     wanted = heading(ref["toe"], ref["heel"])
     lowest = ours["points"][..., 2].min(axis=1) - ground
+    kept = ~np.isin(np.arange(first + 1, last + 1), sim.result.resynced)
+    on_floor = kept & (lowest[1:] <= tolerance) & (lowest[:-1] <= tolerance)
+    total = wanted[-1] - wanted[0]
     return {
         "frames": f"{first}-{last}",
-        "ref_yaw_deg": float(np.degrees(wanted[-1] - wanted[0])),
-        "followed_pct": float(100 * (turned[-1] - turned[0]) / (wanted[-1] - wanted[0])),
+        "ref_yaw_deg": float(np.degrees(total)),
+        "followed_pct": float(100 * turned[kept].sum() / total),
+        "on_floor_pct": float(100 * turned[on_floor].sum() / total),
         "toe_slip_mm": 1000 * touching_slip(ours["toe"], ground, tolerance),
         "heel_slip_mm": 1000 * touching_slip(ours["heel"], ground, tolerance),
         "lift_mm": 1000 * float(lowest.max()),
         "deepest_mm": 1000 * float(max(0.0, -lowest.min())),
         "resyncs": len(sim.result.resynced),
+        "resyncs_in_turn": int((~kept).sum()),
     }
 
 
@@ -91,20 +100,28 @@ def main() -> None:
     args = parser.parse_args()
     planner = None if args.no_planner else "default"
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs; planner: {planner or 'off'}\n")
-    columns = ("turn frames", "ref yaw deg", "yaw followed %", "toe slip mm", "heel slip mm", "lift mm")
-    print(f"| case | {' | '.join(columns)} | deepest mm | re-syncs |")
-    print("|---|---|" + "---:|" * (len(columns) + 1))
+    columns = (
+        "turn frames",
+        "ref yaw deg",
+        "yaw followed %",
+        "on the floor %",
+        "toe slip mm",
+        "heel slip mm",
+    )
+    print(f"| case | {' | '.join(columns)} | lift mm | deepest mm | re-syncs (in the turn) |")
+    print("|---|---|" + "---:|" * (len(columns) + 2))
     for case in args.cases:
         m = measure(case, planner)
         cells = (
             m["frames"],
             f"{m['ref_yaw_deg']:.1f}",
             f"{m['followed_pct']:.0f}",
+            f"{m['on_floor_pct']:.0f}",
             f"{m['toe_slip_mm']:.1f}",
             f"{m['heel_slip_mm']:.1f}",
             f"{m['lift_mm']:.1f}",
             f"{m['deepest_mm']:.2f}",
-            str(m["resyncs"]),
+            f"{m['resyncs']} ({m['resyncs_in_turn']})",
         )
         print(f"| {case} | {' | '.join(cells)} |", flush=True)
 

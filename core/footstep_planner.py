@@ -64,7 +64,10 @@ PLANNER_SCHEMA = {
     },
     "ik": {
         "orientation_weight": Field(float, low=0.0),
+        "height_weight": Field(float, low=0.0),
         "damping": Field(float, low=0.0),
+        "singular_value": Field(float, low=0.0),
+        "singular_damping": Field(float, low=0.0),
         "iterations": Field(int, low=1, high=50),
     },
 }
@@ -124,9 +127,7 @@ class BalancePlanner:
             model,
             {side: character.segment(f"{side}_foot").frame_id for side in SIDES},
             {side: model.getJointId(f"{side}_hip") for side in SIDES},
-            s["ik"]["orientation_weight"],
-            s["ik"]["damping"],
-            s["ik"]["iterations"],
+            **s["ik"],
         )
         self._pivots = {side: (character.feet[side].toe, character.feet[side].heel) for side in SIDES}
         self._reference_kinematics()
@@ -173,7 +174,17 @@ class BalancePlanner:
                 self.sole_height[f, i] = min(d.oMf[int(j)].translation[2] for j in plates[i])
         self.sole_height -= self.character.ground_height
         self.pivot_speed = np.linalg.norm(np.gradient(self.pivots_ref[..., :2], axis=0), axis=-1) * ref.fps
-        self.headings /= np.linalg.norm(self.headings, axis=1, keepdims=True)
+        # a body lying on the floor has its hips one above the other: no heading there, so such a
+        # frame keeps the last one before it (or the first one after it)
+        norm = np.linalg.norm(self.headings, axis=1)
+        level = norm > 1e-6 * max(float(norm.max()), 1e-12)
+        if not level.all():
+            if not level.any():
+                raise ValueError("no frame of the clip has its hips side by side: cannot tell the facing")
+            last, first = _last_true(level), _next_true(level)
+            nearest = np.where(last >= 0, last, first)
+            self.headings, norm = self.headings[nearest], norm[nearest]
+        self.headings /= norm[:, None]
 
     def _index_schedule(self) -> None:
         """Per frame the last and next frames each foot is down, and the carrying weights."""

@@ -3,7 +3,11 @@
 Damped least squares on Pinocchio frame Jacobians (world-aligned, 6D: position [m] then
 orientation [rad]), over the joints of each leg only (hip to toe), so the pelvis and the upper body
 keep the configuration they were given. Orientation is weighted below position: a leg has five or
-six degrees of freedom and a foot's place matters more than its exact roll.
+six degrees of freedom and a foot's place matters more than its exact roll; height above the
+horizontal place (a planted foot must stay on the floor). A straight leg is singular along its
+length: a target it cannot reach there made plain damped least squares swing the hip and ankle by
+30-50 degrees from one frame to the next (the kick's stance leg), so the damping rises as the
+smallest singular value falls below `singular_value` (Maciejewski and Klein's adaptive damping).
 """
 
 from __future__ import annotations
@@ -22,19 +26,26 @@ class LegIK:
         model: pin.Model,
         feet: dict[str, int],
         hips: dict[str, int],
+        *,
         orientation_weight: float,
+        height_weight: float,
         damping: float,
+        singular_value: float,
+        singular_damping: float,
         iterations: int,
     ) -> None:
+        """Weights of the height row [1] and orientation rows [m/rad] against the horizontal ones;
+        damping [m] of every step, and up to `singular_damping` [m] more (quadratically) as the
+        smallest singular value of a leg's weighted Jacobian falls from `singular_value` [m] to 0."""
         self.model, self.data = model, model.createData()
         self.feet = feet
         self.columns = {}
         for side, frame in feet.items():
             cols = support_columns(model, model.frames[frame].parentJoint)
             self.columns[side] = cols[cols >= model.idx_vs[hips[side]]]
-        self.weights = np.array([1.0] * 3 + [orientation_weight] * 3)
+        self.weights = np.array([1.0, 1.0, height_weight] + [orientation_weight] * 3)
         self.damping, self.iterations = damping, iterations
-        self._damping_eye = damping**2 * np.eye(6)
+        self.singular_value, self.singular_damping = singular_value, singular_damping
 
     def solve(self, q: np.ndarray, targets: dict[str, pin.SE3]) -> np.ndarray:
         """q with the legs of the sides in `targets` moved so their feet reach the targets (world)."""
@@ -53,8 +64,10 @@ class LegIK:
                     pin.getFrameJacobian(m, d, frame, pin.LOCAL_WORLD_ALIGNED)[:, cols]
                     * self.weights[:, None]
                 )
-                e = err * self.weights
-                dv[cols] = jac.T @ np.linalg.solve(jac @ jac.T + self._damping_eye, e)
+                u, sv, vt = np.linalg.svd(jac, full_matrices=False)
+                near = max(0.0, 1.0 - (sv[-1] / self.singular_value) ** 2) if self.singular_value > 0 else 0.0
+                lam2 = self.damping**2 + self.singular_damping**2 * near
+                dv[cols] = vt.T @ (sv / (sv * sv + lam2) * (u.T @ (err * self.weights)))
             q = pin.integrate(m, q, dv)
         return q
 

@@ -1,9 +1,10 @@
 """The paper's pivot claim on the generated turn (bench/bench_pivot.py measures all four cases).
 
 What holds: with Case 1 the planted foot follows the mocap's 81-degree turn without sliding where it
-touches the floor, and with Case 4 (no pivot cones, feet free to slide) the same turn slides. What
-does not hold yet, and is not asserted: Case 2 should block the turn, but its loaded foot lifts
-15 mm (inside the band where it may still push) and turns there (README, "The pivot claim").
+touches the floor, and with Case 4 (no pivot cones, feet free to slide) the same turn slides, flat
+on the floor. What does not hold yet, and is not asserted: Case 1 turns the foot lifted 5-22 mm
+(inside the band where it may still push) rather than on the floor, and Case 2, which should block
+the turn, lifts its loaded foot the same way and turns too (README, "The pivot claim").
 """
 
 import sys
@@ -23,5 +24,5 @@ def test_case1_pivots_the_planted_foot_without_sliding():
 
 def test_case4_lets_the_same_turn_slide():
     m = measure("case4", "default")
-    assert m["followed_pct"] >= 80.0
+    assert m["followed_pct"] >= 80.0 and m["on_floor_pct"] >= 80.0
     assert m["heel_slip_mm"] > 50.0 and m["lift_mm"] < 1.0  # flat on the floor, sliding

@@ -112,7 +112,17 @@ def test_leg_ik_reaches_moved_feet_and_leaves_the_rest(demo_cleaner):
     model = ch.model
     feet = {side: ch.segment(f"{side}_foot").frame_id for side in ("left", "right")}
     hips = {side: model.getJointId(f"{side}_hip") for side in ("left", "right")}
-    ik = LegIK(model, feet, hips, orientation_weight=0.05, damping=0.005, iterations=10)
+    ik = LegIK(
+        model,
+        feet,
+        hips,
+        orientation_weight=0.05,
+        height_weight=1.0,
+        damping=0.005,
+        singular_value=0.0,
+        singular_damping=0.0,
+        iterations=10,
+    )
     q0 = ref.q[40]
     targets = ik.placements(q0)
     targets["left"].translation += np.array([0.04, 0.03, 0.02])
@@ -245,3 +255,32 @@ def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
     planner.reset(moved.lift)
     assert planner.record.retimed == [] and planner.foot_down["right"][moved.touchdown]
     assert sim.active[moved.touchdown, columns].any()
+
+
+def test_a_straight_stance_leg_is_planned_without_swinging():
+    """The kick's left leg stands straight while the planner holds the foot 4-5 cm from the mocap's
+    (frames 40-50): the IK cannot reach there along the leg's length. The plan's leg joints must
+    move about as smoothly as the mocap's (plain damped least squares swung the hip and ankle by
+    30-50 degrees in one frame)."""
+    bpy_io = pytest.importorskip("foot_contact_physics.addon.scene_import")
+    path = MOCAP_DIR / "bandai_1_kick_normal_001.bvh"
+    if not path.is_file():
+        pytest.skip(f"mocap clip not found: {path}")
+    from foot_contact_physics.addon.action_io import read_motion
+
+    cleaner = Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings())
+    sim, model, ref = cleaner.simulation, cleaner.character.model, cleaner.reference
+    cols = sim.planner.ik.columns["left"]
+    plans = {}
+    while sim.frame < 56:
+        sim.step()
+        plans[sim.frame] = sim.planner.current()[0].copy()
+    assert not any(f < 56 for f in sim.result.resynced)  # one pass over the frames
+    shift = np.linalg.norm(sim.planner.record.foot_shift[40:50, 0], axis=1)
+    assert shift.max() > 0.03  # the held foot is well away from the mocap's
+    worst = 0.0
+    for f in range(30, 55):
+        planned = np.abs(pin.difference(model, plans[f], plans[f + 1])[cols]).max()
+        mocap = np.abs(pin.difference(model, ref.q[f], ref.q[f + 1])[cols]).max()
+        worst = max(worst, planned - mocap)
+    assert np.degrees(worst) < 8.0
