@@ -74,7 +74,7 @@ class FootContacts:
         force = [pts[i] for i in layout.force_points]
         ends = [pts[i] for i in layout.toe] + [pts[i] for i in layout.heel]
         kinematic = [*force, *layout.sites, *ends]
-        self._touch = _touch_points(layout, kinematic)  # appends the points not listed yet
+        touch = _touch_points(layout, kinematic)  # appends the points not listed yet
         self.joints = np.array([p.joint for p in kinematic])
         self.local = np.array([p.local for p in kinematic])
         n_f, n_s, n_feet = len(force), len(layout.sites), len(layout.feet)
@@ -86,6 +86,8 @@ class FootContacts:
         self.n_rows = layout.n_rows
         self.gen_point = np.repeat(np.arange(n_f), k)
         self.row_point = self._site[layout.row_site]
+        # per cone row, its site's touch points: a boolean product with the low points is "any low"
+        self._row_touch = touch[layout.row_site]
         gen_local = np.tile(friction_pyramid(case.mu, k).T, (n_f, 1))
         row_foot = np.array([layout.sites[s].foot for s in layout.row_site], dtype=int)
         feet = np.concatenate([np.repeat(layout.force_foot, k), row_foot]).astype(int)
@@ -131,8 +133,7 @@ class FootContacts:
         # velocity cones; anchors follow points that are off or not touching
         pos, vel = at[nl:, :3], at[nl:, 4:7]
         low = kin.motion[:, 2] <= self.ground + case.touch_tolerance
-        touching = (self._touch & low).any(axis=1).take(self.layout.row_site)
-        lifted = ~touching | ~active.take(self._row_source)
+        lifted = ~((self._row_touch @ low) & active.take(self._row_source))
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
         rate = pos - self.anchor  # in place from here: fewer numpy calls on small arrays

@@ -35,7 +35,7 @@ from .presets import Field, load_preset, preset_path
 from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
-_EPS = np.finfo(float).eps
+_EPS = float(np.finfo(float).eps)
 
 QP_SCHEMA = {
     "form": Field(str, choices=("condensed", "full")),
@@ -170,8 +170,9 @@ class TrackingQP:
         self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
         n_ee = 6 * len(roles)
         self._ee_jac = np.zeros((2 * n_ee, model.nv))  # J_k, then dJ_k
-        self._ee_rows, self._ee_rates = self._ee_jac[:n_ee], self._ee_jac[n_ee:]
-        self._ee_err, self._ee_vel_ref, self._ee_acc_ref = np.zeros(n_ee), np.zeros(n_ee), np.zeros(n_ee)
+        self._ee_rows = self._ee_jac[:n_ee]
+        self._ee_err, self._ee_ref = np.zeros(n_ee), np.zeros(2 * n_ee)  # ref: velocities, accelerations
+        self._ee_vel_ref, self._ee_acc_ref = self._ee_ref[:n_ee], self._ee_ref[n_ee:]
         # per foot end effector: its index and its force points as (index in PointKinematics, where
         # they come first; index among the schedule's points)
         feet = {i: r.removesuffix("_foot") for i, r in enumerate(roles) if r.endswith("_foot")}
@@ -228,6 +229,7 @@ class TrackingQP:
         self._bound_col[self.r_force] = self.c_lam
         self._bound_col[self.r_bound] = self.bounds.v_index
         self._one_var_row, self._other_row = self._bound_col >= 0, self._bound_col < 0
+        self._all_columns = np.ones(self.n, dtype=bool)
         if full:
             self.A[6 + np.arange(nv - 6), self.c_tau] = -s.torque_scale / self._mass
         self.q, self.l, self.u = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m)
@@ -305,7 +307,9 @@ class TrackingQP:
         E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, active)
         np.matmul(E.T, E, out=self.P[:nv, :nv])
         self._qdd_diag += s.weight
-        self.q[:nv] = -(E.T @ r) - s.weight * qdd_d
+        linear = self.q[:nv]
+        np.multiply(qdd_d, -s.weight, out=linear)
+        linear -= E.T @ r
         # EoM rows divided by the total mass: accelerations, alike in size to the other rows
         inv_m, e, cone, lam = self._eom_scale, self.n_eom, self._cone, self._lam
         if e == 6:
@@ -333,25 +337,27 @@ class TrackingQP:
         if not self._ee_frames:
             return self._ee_rows, self._ee_err  # (0, nv), (0,)
         pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
-        rows, rates, err = self._ee_rows, self._ee_rates, self._ee_err
-        vel_ref, acc_ref = self._ee_vel_ref, self._ee_acc_ref
+        err, vel_ref, acc_ref = self._ee_err, self._ee_vel_ref, self._ee_acc_ref
         lwa = pin.LOCAL_WORLD_ALIGNED
-        for i, f in enumerate(self._ee_frames):
-            k = slice(6 * i, 6 * i + 6)
+        jacobians, rates, errors, velocities, accelerations = [], [], [], [], []
+        for f in self._ee_frames:
             now, target = pin.updateFramePlacement(m, d, f), pin.updateFramePlacement(m, dr, f)
-            rows[k] = pin.getFrameJacobian(m, d, f, lwa)
-            rates[k] = pin.getFrameJacobianTimeVariation(m, d, f, lwa)
-            err[6 * i : 6 * i + 3] = target.translation - now.translation
-            err[6 * i + 3 : 6 * i + 6] = pin.log3(target.rotation @ now.rotation.T)
-            vel_ref[k] = pin.getFrameVelocity(m, dr, f, lwa).vector
-            acc_ref[k] = pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector
+            jacobians.append(pin.getFrameJacobian(m, d, f, lwa))
+            rates.append(pin.getFrameJacobianTimeVariation(m, d, f, lwa))
+            errors += (target.translation - now.translation, pin.log3(target.rotation @ now.rotation.T))
+            velocities.append(pin.getFrameVelocity(m, dr, f, lwa).vector)
+            accelerations.append(pin.getFrameClassicalAcceleration(m, dr, f, lwa).vector)
+        # one concatenation into each buffer costs less than a slice assignment per frame and term
+        np.concatenate(jacobians + rates, out=self._ee_jac)
+        np.concatenate(errors, out=err)
+        np.concatenate(velocities + accelerations, out=self._ee_ref)
         sw = self._ee_sqrt_w.copy()
         if s.ground_feet:
             self._ground_feet(active, err, vel_ref, acc_ref, sw)
         jv, n = self._ee_jac @ v, len(err)
         vel, drift = jv[:n], jv[n:]  # J_k v, dJ_k v
         a_des = acc_ref + s.ee_kp * err + s.ee_kd * (vel_ref - vel)
-        return rows * sw[:, None], sw * (a_des - drift)
+        return self._ee_rows * sw[:, None], sw * (a_des - drift)
 
     def _ground_feet(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
         """A foot end effector with force points down aims its height row (weight `ground_weight`)
@@ -371,7 +377,7 @@ class TrackingQP:
         groups = self._relax_groups
         l, u = self.l.copy(), self.u.copy()
         self._bounds_used = (l, u)
-        relaxed = tuple(name for name, _ in groups if name in drop)
+        relaxed = tuple(name for name, _ in groups if name in drop) if drop else ()
         for name, rows in groups:
             if name in relaxed:
                 l[rows], u[rows] = -INFINITY, INFINITY
@@ -398,20 +404,23 @@ class TrackingQP:
         near_l, near_u = l + tol, u - tol
         for _ in range(rounds):
             ax = A @ x
-            low, high = ax < near_l, ax > near_u
-            touched = low | high
-            gap = np.where(low, l, u) - ax
-            if not touched.any() or np.abs(gap[touched]).max() < 1e-10:
+            low = ax < near_l
+            touched = low | (ax > near_u)
+            gap = np.where(low, l, u)
+            gap -= ax
+            worst = np.abs(gap[touched])
+            if not len(worst) or worst.max() < 1e-10:
                 break
             # a touched bound row fixes its variable's change, which the least change has to make
-            # anyway; the other rows (the root's equalities always among them) are met on the rest
+            # anyway; the other rows (the root's equalities always among them) are met on the rest;
+            # `compress` selects rows and columns faster than boolean indexing
             fixed, rows = touched & self._one_var_row, touched & self._other_row
-            step, free = np.zeros(self.n), np.ones(self.n, dtype=bool)
+            step, free = np.zeros(self.n), self._all_columns.copy()
             fixed_cols = col[fixed]
             step[fixed_cols] = gap[fixed]
             free[fixed_cols] = False
-            a = A[rows]
-            step[free] = _min_norm_solution(a[:, free], gap[rows] - a @ step)
+            a = A.compress(rows, axis=0)
+            step[free] = _min_norm_solution(a.compress(free, axis=1), gap[rows] - a @ step)
             x = x + step
         return x
 
@@ -427,15 +436,17 @@ class TrackingQP:
         # Newton steps on the root rows with RNEA as the truth: crba's M and RNEA can differ by
         # ~1e-5 relative (measured on the CMU rig), which one step with M alone would leave behind.
         # Each step cuts the residual by ~1e-5: stepped (at most 3 times) until below 1e-12 of `scale`.
-        root_chol = lapack.dpotrf(d.M[:6, :6])[0]  # of M_rr (crba's upper triangle), factored once
         scale = max(math.sqrt(d.nle @ d.nle), math.sqrt(gen_force @ gen_force), 1.0)
+        root_chol = None  # of M_rr (crba's upper triangle), factored at the first step (most take none)
         for newton in range(4):
             tau_full = pin.rnea(self.model, d, q, v, qdd) - gen_force
             residual = math.sqrt(tau_full[:6] @ tau_full[:6]) / scale
             if residual < 1e-12 or newton == 3:
                 break
+            if root_chol is None:
+                root_chol = lapack.dpotrf(d.M[:6, :6])[0]
             qdd[:6] -= lapack.dpotrs(root_chol, tau_full[:6])[0]
-        violation = float((c.cone_lower - c.cone_rows @ qdd).max(initial=-np.inf))  # off rows: -inf
+        violation = float(np.maximum.reduce(c.cone_lower - c.cone_rows @ qdd, initial=-np.inf))  # off: -inf
         return StepResult(
             qdd=qdd,
             tau=tau_full[6:],
@@ -455,15 +466,16 @@ def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The least-norm x with a x = b on a largest independent set of a's rows (a: m x n, any
     rank; the other rows hold when b is consistent). By QR with column pivoting of a^T (LAPACK
     geqp3, n x m): a^T P = Q R, so the first r pivoted rows are a_r = R_r^T Q_r^T and x = Q_r z
-    with R_r^T z = b_r. ~15 us on the ~15 x 78 systems of a step, where gelsy took ~55."""
+    with R_r^T z = b_r. ~15 us on the ~15 x 78 systems of a step, where gelsy took ~55. A C-ordered `a`
+    is overwritten (it is factored in place)."""
     m, n = a.shape
-    qr, piv, tau, _, info = lapack.dgeqp3(a.T)
+    qr, piv, tau, _, info = lapack.dgeqp3(a.T, overwrite_a=1)
     if info < 0:
         raise ValueError(f"illegal value in argument {-info} of geqp3")
     diag = np.abs(qr.diagonal())
-    rank = int(np.count_nonzero(diag > diag[0] * max(m, n) * _EPS))
+    rank = int(np.count_nonzero(diag > abs(qr[0, 0]) * max(m, n) * _EPS))
     x = np.zeros((n, 1))
     if rank == 0:
         return x[:, 0]
-    x[:rank, 0] = lapack.dtrtrs(qr[:rank, :rank], b[piv[:rank] - 1], trans=1)[0]
+    x[:rank, 0] = lapack.dtrtrs(qr[:rank, :rank], b.take(piv[:rank] - 1), trans=1)[0]
     return lapack.dormqr("L", "N", qr[:, :rank], tau[:rank], x, 1, overwrite_c=1)[0][:, 0]
