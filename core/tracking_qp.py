@@ -305,7 +305,8 @@ class TrackingQP:
         qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
         # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
         E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, active)
-        np.matmul(E.T, E, out=self.P[:nv, :nv])
+        # E^T E from two buffers: numpy's syrk path for one (then mirrored) costs more at this size
+        np.matmul(E.T, E.copy(), out=self.P[:nv, :nv])
         self._qdd_diag += s.weight
         linear = self.q[:nv]
         np.multiply(qdd_d, -s.weight, out=linear)
@@ -409,7 +410,7 @@ class TrackingQP:
             gap = np.where(low, l, u)
             gap -= ax
             worst = np.abs(gap[touched])
-            if not len(worst) or worst.max() < 1e-10:
+            if not len(worst) or np.maximum.reduce(worst) < 1e-10:
                 break
             # a touched bound row fixes its variable's change, which the least change has to make
             # anyway; the other rows (the root's equalities always among them) are met on the rest;
