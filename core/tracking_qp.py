@@ -36,6 +36,7 @@ from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSetting
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
 _EPS = float(np.finfo(float).eps)
+_ONE = np.int32(1)  # geqp3 pivots are 1-based int32: an int32 1 keeps numpy off its slow mixed-type path
 
 QP_SCHEMA = {
     "form": Field(str, choices=("condensed", "full")),
@@ -478,5 +479,5 @@ def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     x = np.zeros((n, 1))
     if rank == 0:
         return x[:, 0]
-    x[:rank, 0] = lapack.dtrtrs(qr[:rank, :rank], b.take(piv[:rank] - 1), trans=1)[0]
+    x[:rank, 0] = lapack.dtrtrs(qr[:rank, :rank], b.take(piv[:rank] - _ONE), trans=1)[0]
     return lapack.dormqr("L", "N", qr[:, :rank], tau[:rank], x, 1, overwrite_c=1)[0][:, 0]
