@@ -174,6 +174,9 @@ def report_line(name: str, r: Mapping) -> str:
         f"{r['resynced']} re-synced{frame_list(frames['resynced'])} ({r['falls']} falls, "
         f"{r.get('failed', 0)} failed solves{frame_list(frames['failed'])})"
     ]
+    blended = list(r.get("blended_frames", ()))
+    if blended:  # the motion runs smoothly into each re-sync: these frames are not simulated as they are
+        recovered.append(f"{len(blended)} blended into them{frame_list(blended)}")
     if r.get("relaxed", 0):
         recovered.append(f"{r['relaxed']} relaxed{frame_list(frames['relaxed'])}")
     floor = list(r.get("floor_frames", ()))
@@ -282,6 +285,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         "failed": len(report["failed_frames"]),
         "relaxed": len(report["relaxed_frames"]),
         "resynced_frames": report["resynced_frames"],
+        "blended_frames": report["blended_frames"],
         "fall_frames": report["fall_frames"],
         "failed_frames": report["failed_frames"],
         "relaxed_frames": sorted(int(f) for f in report["relaxed_frames"]),

@@ -63,7 +63,7 @@ def measure(clip: Path, case: str) -> CaseErrors:
     motion = read_motion(armature)
     motion.name = clip.stem
     result = clean_motion(motion, CleanSettings(case=case))
-    q_ref, q_sim, fps = result.reference.q, result.simulation.q, result.reference.fps
+    q_ref, q_sim, fps = result.reference.q, result.q, result.reference.fps
     n = min(len(q_ref), len(q_sim))
     series = tracking_series(result.character, q_ref[:n], q_sim[:n])
     totals = compare_metrics(result.character, q_ref[:n], q_sim[:n], fps)

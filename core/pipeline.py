@@ -31,6 +31,7 @@ from .reference import Reference, build_reference
 from .simulate import (
     Simulation,
     SimulationResult,
+    blended_into_resyncs,
     contact_points,
     load_simulation_settings,
     point_trajectories,
@@ -68,6 +69,8 @@ class CleanResult:
     reference: Reference
     schedule: ContactSchedule  # over the simulated range, after overrides
     simulation: SimulationResult
+    q: np.ndarray  # (F, nq) the result's configurations: the simulation's, blended into its re-syncs
+    blended: list[int]  # frames of q blended into a re-sync (not simulated as they are)
     first_frame: int  # index into `motion` of the first simulated frame
     seconds: dict[str, float]  # wall time per stage
     retimed: list[Retiming] = field(default_factory=list)  # touchdowns the planner moved
@@ -75,9 +78,7 @@ class CleanResult:
     def metrics(self) -> dict:
         """Before (the reference) and after (the simulation) on the same frames, and the tracking
         error between them: see core/metrics.py for every definition."""
-        return before_after(
-            self.character, self.reference.q, self.simulation.q, self.reference.fps, self.schedule
-        )
+        return before_after(self.character, self.reference.q, self.q, self.reference.fps, self.schedule)
 
     def write_plots(self, out_dir, title: str = "") -> list:
         """PNG plots of before and after into `out_dir` (needs matplotlib): see core/report_plots.py."""
@@ -85,8 +86,8 @@ class CleanResult:
 
         ch, ref, sim = self.character, self.reference, self.simulation
         before = motion_series(ch, ref.q, ref.fps, self.schedule)
-        after = motion_series(ch, sim.q, ref.fps, self.schedule, contact_forces=sim.forces)
-        return write_report_plots(out_dir, before, after, tracking_series(ch, ref.q, sim.q), title=title)
+        after = motion_series(ch, self.q, ref.fps, self.schedule, contact_forces=sim.forces)
+        return write_report_plots(out_dir, before, after, tracking_series(ch, ref.q, self.q), title=title)
 
     def report(self, metrics: bool = True) -> dict:
         """What a user needs (JSON-ready): frames, recoveries, solver health and, unless `metrics` is
@@ -99,6 +100,7 @@ class CleanResult:
             "dof": int(self.character.dof),
             "total_mass_kg": float(self.character.total_mass),
             "resynced_frames": [int(f + offset) for f in sim.resynced],
+            "blended_frames": [int(f + offset) for f in self.blended],
             "fall_frames": [int(f + offset) for f in sim.falls],
             "failed_frames": [int(f + offset) for f in sim.failed],
             "floor_frames": [int(f + offset) for f in sim.passed],
@@ -184,7 +186,12 @@ class Cleaner:
         if not self.done:
             raise RuntimeError("the simulation has not reached the last frame")
         started = time.perf_counter()
-        simulated = motion_from_configurations(self.character, self.clip, self.simulation.result.q)
+        sim = self.simulation
+        blend = round(sim.settings["resync_blend"] * self.reference.fps)
+        q, blended = blended_into_resyncs(
+            self.character.model, sim.result.q, self.reference.q, sim.result.resynced, blend
+        )
+        simulated = motion_from_configurations(self.character, self.clip, q)
         motion = _splice(self.source, simulated, self.first_frame, self.settings.blend_frames)
         motion = pass_through(self.source, motion, self.floor)
         self.seconds["pose"] = time.perf_counter() - started
@@ -194,6 +201,8 @@ class Cleaner:
             self.reference,
             self.schedule,
             self.simulation.result,
+            q,
+            blended,
             self.first_frame,
             dict(self.seconds),
             [] if self.simulation.planner is None else list(self.simulation.planner.record.retimed),

@@ -40,6 +40,7 @@ SIMULATION_SCHEMA = {
         "onset_distance": Field(float, low=0.0),
     },
     "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
+    "resync_blend": Field(float, low=0.0),
 }
 
 
@@ -78,6 +79,23 @@ def contact_points(character: Character) -> list[ContactPoint]:
 def point_trajectories(model: pin.Model, q: np.ndarray, points: tuple[ContactPoint, ...]) -> np.ndarray:
     """(F, P, 3) world positions [m] of contact points along configurations q (F, nq)."""
     return point_tracks(model, q, [p.joint for p in points], [p.local for p in points])
+
+
+def blended_into_resyncs(
+    model: pin.Model, q: np.ndarray, target: np.ndarray, resynced: list[int], frames: int
+) -> tuple[np.ndarray, list[int]]:
+    """q (F, nq) with the `frames` frames before each re-synced frame r interpolated on the
+    configuration manifold towards `target` (F, nq, the state a re-sync starts from), by weights
+    rising to 1 at r, so that the motion does not jump there; never back past the previous re-sync.
+    Returns the blended copy and the frames it changed."""
+    out, changed, previous = q.copy(), [], 0
+    for r in sorted(set(resynced)):
+        first = max(previous, r - frames)
+        for f in range(first, r):
+            out[f] = pin.interpolate(model, q[f], target[f], (f - first + 1) / (r - first + 1))
+            changed.append(f)
+        previous = r
+    return out, changed
 
 
 @dataclass

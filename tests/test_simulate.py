@@ -1,6 +1,7 @@
 """The simulation on real clips: at every QP step the physics holds, and failures are recorded."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from conftest import MOCAP_DIR
 
@@ -8,6 +9,7 @@ from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
 from foot_contact_physics.core.procedural_walk import procedural_walk
+from foot_contact_physics.core.simulate import blended_into_resyncs
 
 CLIPS = ["bandai_2_walk-turn-left_normal_001.bvh", "cmu_07_01_walk.bvh"]
 
@@ -153,3 +155,37 @@ def test_a_drift_still_going_at_the_end_is_undone():
     assert after and n - 6 < after[0] < n - 1  # undone from the drift's onset
     away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
     assert away[n - 6 :].max() < fall["onset_distance"]
+
+
+def test_the_result_blends_into_each_resync_on_the_manifold():
+    model = pin.buildSampleModelHumanoidRandom()
+    rng = np.random.default_rng(3)
+    q = np.array([pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(9)])
+    target = np.array(
+        [pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(9)]
+    )
+    q[:, :3], target[:, :3] = rng.normal(size=(9, 3)), rng.normal(size=(9, 3))
+    out, changed = blended_into_resyncs(model, q, target, [5, 7], 3)
+    assert changed == [2, 3, 4, 5, 6]  # 3 frames before 5; before 7 only back to the re-sync at 5
+    weights = {2: 1 / 4, 3: 2 / 4, 4: 3 / 4, 5: 1 / 3, 6: 2 / 3}
+    for f in range(9):
+        expected = pin.interpolate(model, q[f], target[f], weights[f]) if f in weights else q[f]
+        np.testing.assert_allclose(out[f], expected, atol=1e-12)
+
+
+def test_a_resync_does_not_jump_in_the_result():
+    """The generated walk falls at its turn and is re-synced: the stored simulation jumps onto the
+    mocap there, the result's motion runs into it over `resync_blend`."""
+    cleaner = Cleaner(procedural_walk(seconds=4.0), CleanSettings())
+    cleaner.advance(cleaner.reference.n_frames)
+    result, raw = cleaner.result(), cleaner.simulation.result.q
+    assert result.simulation.resynced  # the test needs a re-sync
+    for r in result.simulation.resynced:
+        jump, blended = (
+            np.linalg.norm(raw[r, :3] - raw[r - 1, :3]),
+            np.linalg.norm(result.q[r, :3] - result.q[r - 1, :3]),
+        )
+        assert jump > 0.03  # the simulation's state jumps at the re-sync ...
+        assert blended < 0.5 * jump  # ... the result much less
+        assert r - 1 in result.blended
+    assert result.report()["blended_frames"]
