@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
+import numpy as np
+
 from ..core.presets import PRESETS_DIR, PresetError, preset_path
 from . import dependencies
 
@@ -48,7 +50,8 @@ DONE_MARK = "footcontact-done "
 # A worker is replaced after this many files: a long session keeps about 0.6 MB per file it cleaned.
 FILES_PER_WORKER = 50
 # What a file can do wrong: RigError and PresetError are ValueErrors, Blender's operators raise
-# RuntimeError. Anything else is a bug and is reported with its type.
+# RuntimeError. Anything else is a bug and is reported with its type, numpy's LinAlgError too (a
+# ValueError that says nothing to a user, as the operator's `user_message` has it).
 KNOWN_ERRORS = (ValueError, OSError, RuntimeError)
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -555,10 +558,10 @@ def clean_one(spec: dict) -> dict:
             settings["frames"] = tuple(settings["frames"])
         report = clean_file(Path(spec["source"]), Path(spec["partial"]), CleanSettings(**settings), _progress)
         return {"status": "cleaned", "report": report}
-    except KNOWN_ERRORS as err:
-        return {"status": "failed", "reason": str(err), "traceback": traceback.format_exc()}
     except Exception as err:
-        reason = f"internal error ({type(err).__name__}: {err}); rerun with --debug for the traceback"
+        reason = str(err)
+        if not isinstance(err, KNOWN_ERRORS) or isinstance(err, np.linalg.LinAlgError):
+            reason = f"internal error ({type(err).__name__}: {err}); rerun with --debug for the traceback"
         return {"status": "failed", "reason": reason, "traceback": traceback.format_exc()}
 
 

@@ -24,12 +24,21 @@ def point_tracks(model: pin.Model, q: np.ndarray, joints, local) -> np.ndarray:
     data = model.createData()
     local = np.asarray(local, dtype=float).reshape(-1, 3)
     bodies, body_of = np.unique(np.asarray(joints, dtype=int), return_inverse=True)
+    bodies = [int(j) for j in bodies]
     placements = np.empty((q.shape[0], len(bodies), 4, 4))
     for f in range(q.shape[0]):
         pin.forwardKinematics(model, data, q[f])
-        for g, joint in enumerate(bodies):
-            placements[f, g] = data.oMi[int(joint)].homogeneous
+        body_placements(data, bodies, placements[f])
     return transform_points(placements[:, body_of], local)
+
+
+def body_placements(data: pin.Data, bodies: list[int], out: np.ndarray) -> np.ndarray:
+    """`out` (G, 4, 4) filled with the world placements (homogeneous, world from body) of the joints
+    `bodies` (G,) after forward kinematics in `data`."""
+    placements = data.oMi
+    for g, j in enumerate(bodies):
+        out[g] = placements[j].homogeneous
+    return out
 
 
 def transform_points(placements: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -103,9 +112,7 @@ class PointKinematics:
         [w]x v_O + a_O: both are K H (l, 1) with K (6, 4) linear in (v_O, w, a_O, alpha) but for
         the [w]x ([w]x, v_O) it adds."""
         maps, nv = self._motion_maps, self.J.shape[1]
-        placements = data.oMi
-        for g, j in enumerate(self.bodies):
-            maps[g, :4] = placements[j].homogeneous
+        body_placements(data, self.bodies, maps[:, :4])
         self.J = data.J
         tb = (np.concatenate([self.J, data.dJ]) * v) @ self._mask_t  # (12, G)
         self.twist, self.bias = tb[:6].T, tb[6:].T

@@ -24,7 +24,7 @@ from .character import Character
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
 from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
-from .point_kinematics import point_tracks, transform_points
+from .point_kinematics import body_placements, point_tracks, transform_points
 from .presets import Field, load_preset, preset_path
 from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
@@ -255,8 +255,7 @@ class Simulation:
         """(P,) points at or below the ground (within the case's touch tolerance): a foot that the
         schedule has in the air still cannot pass through the floor, and may push where it touches."""
         pin.forwardKinematics(self.model, self.data, q)
-        for g, j in enumerate(self._point_bodies):
-            self._body_placements[g] = self.data.oMi[j].homogeneous
+        body_placements(self.data, self._point_bodies, self._body_placements)
         z = transform_points(self._body_placements[self._point_body], self._point_local)[:, 2]
         return z < self.character.ground_height + self.layout.case.touch_tolerance
 

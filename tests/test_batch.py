@@ -221,6 +221,20 @@ def test_unexpected_worker_error_is_one_line_with_its_type(tmp_path):
     assert "Traceback" in outcome["traceback"]  # kept for --debug only
 
 
+def test_a_linear_algebra_failure_is_an_internal_error(tmp_path, monkeypatch):
+    """numpy's LinAlgError is a ValueError, but it is a fault of the tool, not of the file."""
+    from foot_contact_physics.addon import clean_command
+
+    def fail(*args, **kwargs):
+        raise np.linalg.LinAlgError("SVD did not converge")
+
+    monkeypatch.setattr(clean_command, "clean_file", fail)
+    spec = {"source": "x.bvh", "partial": str(tmp_path / "x.bvh"), "result": str(tmp_path / "result.json")}
+    outcome = clean_one({**spec, "settings": {"frames": None}})
+    assert outcome["status"] == "failed"
+    assert outcome["reason"].startswith("internal error (LinAlgError: SVD did not converge)")
+
+
 def test_sigint_stops_the_batch_and_leaves_only_complete_files(clips, tmp_path):
     inputs = tmp_path / "in"
     inputs.mkdir()
