@@ -58,10 +58,16 @@ def heading(toe: np.ndarray, heel: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
 
 
+def touching_steps(height: np.ndarray, tolerance: float) -> np.ndarray:
+    """(F - 1,) bool: the frame steps in which a height (F,) [m above the ground] stays within
+    `tolerance` of it in both frames."""
+    touching = height <= tolerance
+    return touching[1:] & touching[:-1]
+
+
 def touching_slip(site: np.ndarray, ground: float, tolerance: float) -> float:
     """Horizontal path [m] of a site (F, 3) over the frame pairs in which it touches the ground."""
-    touching = site[:, 2] <= ground + tolerance
-    both = touching[1:] & touching[:-1]
+    both = touching_steps(site[:, 2] - ground, tolerance)
     return float(np.linalg.norm(np.diff(site[:, :2], axis=0), axis=1)[both].sum())
 
 
@@ -77,7 +83,7 @@ def measure(case: str, planner: str | None) -> dict:
     wanted = heading(ref["toe"], ref["heel"])
     lowest = ours["points"][..., 2].min(axis=1) - ground
     kept = ~np.isin(np.arange(first + 1, last + 1), sim.result.resynced)
-    on_floor = kept & (lowest[1:] <= tolerance) & (lowest[:-1] <= tolerance)
+    on_floor = kept & touching_steps(lowest, tolerance)
     total = wanted[-1] - wanted[0]
     return {
         "frames": f"{first}-{last}",

@@ -182,15 +182,20 @@ def test_planner_switch_chooses_pure_tracking():
     assert not np.allclose(off.simulation.q, on.simulation.q)
 
 
-@pytest.mark.parametrize("clip", ["bandai_1_walk_normal_001.bvh", "bandai_2_walk-turn-left_normal_001.bvh"])
-def test_walks_run_without_resyncs_with_the_planner(clip):
+def shared_clip_cleaner(name: str) -> Cleaner:
+    """A Cleaner (default settings) of the shared mocap clip `name`; skips when bpy or it is absent."""
     bpy_io = pytest.importorskip("foot_contact_physics.addon.scene_import")
-    path = MOCAP_DIR / clip
+    path = MOCAP_DIR / name
     if not path.is_file():
         pytest.skip(f"mocap clip not found: {path}")
     from foot_contact_physics.addon.action_io import read_motion
 
-    cleaner = Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings())
+    return Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings())
+
+
+@pytest.mark.parametrize("clip", ["bandai_1_walk_normal_001.bvh", "bandai_2_walk-turn-left_normal_001.bvh"])
+def test_walks_run_without_resyncs_with_the_planner(clip):
+    cleaner = shared_clip_cleaner(clip)
     cleaner.advance(cleaner.reference.n_frames)
     result = cleaner.simulation.result
     assert result.resynced == [] and result.falls == [] and result.failed == []
@@ -262,13 +267,7 @@ def test_a_straight_stance_leg_is_planned_without_swinging():
     (frames 40-50): the IK cannot reach there along the leg's length. The plan's leg joints must
     move about as smoothly as the mocap's (plain damped least squares swung the hip and ankle by
     30-50 degrees in one frame)."""
-    bpy_io = pytest.importorskip("foot_contact_physics.addon.scene_import")
-    path = MOCAP_DIR / "bandai_1_kick_normal_001.bvh"
-    if not path.is_file():
-        pytest.skip(f"mocap clip not found: {path}")
-    from foot_contact_physics.addon.action_io import read_motion
-
-    cleaner = Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings())
+    cleaner = shared_clip_cleaner("bandai_1_kick_normal_001.bvh")
     sim, model, ref = cleaner.simulation, cleaner.character.model, cleaner.reference
     cols = sim.planner.ik.columns["left"]
     plans = {}
