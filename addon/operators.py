@@ -99,8 +99,8 @@ def start_job(context: bpy.types.Context) -> CleanJob:
     )
     _check_writable(obj, motion)
     cleaner = Cleaner(motion, clean, segment_inertias=mesh_inertias(obj))
-    # CleanSettings names a simulation preset; the loop reads its substeps afresh every frame.
-    cleaner.simulation.settings["substeps"] = settings.substeps
+    # CleanSettings names a simulation preset; the loop reads its step rate afresh every frame.
+    cleaner.simulation.settings["step_rate"] = settings.step_rate
     warning = frame_rate_warning(cleaner)
     return CleanJob(obj.name, source.name, cleaner, warning, settings.use_nla, time.perf_counter())
 

@@ -179,7 +179,7 @@ class AdvancedPanel(_SubPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout, settings = self.layout, context.scene.foot_contact
         layout.use_property_split, layout.use_property_decorate = True, False
-        layout.prop(settings, "substeps")
+        layout.prop(settings, "step_rate")
         layout.prop(settings, "simulation_preset")
         layout.prop(settings, "use_planner")
         layout.prop(settings, "blend_frames")

@@ -1,7 +1,7 @@
 """The animator's settings: one PropertyGroup on the Scene (`scene.foot_contact`).
 
 Every property names its unit and bounds so the sidebar documents itself. The contact cases and
-the defaults (substeps, mass, friction) come from the TOML presets, so the UI and the core agree.
+the defaults (step rate, mass, friction) come from the TOML presets, so the UI and the core agree.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from ..core.character import character_settings
 from ..core.contact_cases import load_case
 from ..core.presets import PRESETS_DIR
 from ..core.rig import ROLE_KEYS
-from ..core.simulate import load_simulation_settings
+from ..core.simulate import SIMULATION_SCHEMA, load_simulation_settings
 from .contact_strip import FOOT_ITEMS, source_action, tag_redraw
 
 
@@ -33,7 +33,8 @@ _DEFAULT_MU = load_case(_DEFAULT_CASE).mu
 _DEFAULT_CHARACTER = character_settings()
 _DEFAULT_MASS = _DEFAULT_CHARACTER["total_mass"]
 _DEFAULT_SEX = _DEFAULT_CHARACTER["sex"].upper()
-_DEFAULT_SUBSTEPS = load_simulation_settings()["substeps"]
+_DEFAULT_STEP_RATE = load_simulation_settings()["step_rate"]
+_STEP_RATE_FIELD = SIMULATION_SCHEMA["step_rate"]  # the UI's bounds are the preset's
 
 
 def case_description(identifier: str) -> str:
@@ -155,17 +156,20 @@ class FootContactSettings(bpy.types.PropertyGroup):
         default=_DEFAULT_CASE,
     )
     rig: PointerProperty(type=RigMapSettings, name="Rig Map", description="Bone of each humanoid role")
-    substeps: IntProperty(
-        name="Substeps",
-        description="Physics steps per frame; more is steadier and slower",
-        default=_DEFAULT_SUBSTEPS,
-        min=1,
-        max=100,
-        soft_max=32,
+    step_rate: FloatProperty(
+        name="Step Rate",
+        description="Physics steps per second [Hz] (at least; a whole number per mocap frame): more is "
+        "steadier and slower",
+        default=_DEFAULT_STEP_RATE,
+        min=_STEP_RATE_FIELD.low,
+        max=_STEP_RATE_FIELD.high,
+        soft_max=960.0,
+        step=100,
+        precision=0,
     )
     simulation_preset: StringProperty(
         name="Simulation Preset",
-        description="The simulation's preset (substeps aside, which are set above): a name in "
+        description="The simulation's preset (step rate aside, which is set above): a name in "
         "presets/simulation, or a .toml file of the same keys, whose `qp` names the solver preset "
         "likewise; empty: default",
         default="default",

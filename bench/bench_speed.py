@@ -8,10 +8,11 @@ Stages: import (`load_armature`), read (`read_motion`), model (rig, character, r
 (contact detection, QP setup), simulate, pose (configurations back to bone poses), metrics (before
 and after), bake (`write_action`), export (`export_bvh` in the source's layout). The real-time
 factor is the clip's duration over the wall time of import through bake (metrics and export
-excluded: a user in Blender pays neither). Steps per second: QP steps ((frames - 1) * substeps)
-over the simulate stage. The load average (1 min, at the end of each row's process) says how busy
-the machine was; the length table also gives the simulate stage's CPU time, which another job on a
-busy machine disturbs less than the wall time.
+excluded: a user in Blender pays neither). Steps per second: QP steps ((frames - 1) * substeps, the
+substeps a frame that the simulation preset's step rate gives at the clip's fps) over the simulate
+stage. The load average (1 min, at the end of each row's process) says how busy the machine was;
+the length table also gives the simulate stage's CPU time, which another job on a busy machine
+disturbs less than the wall time.
 
 Cost against length: one clip and the same clip looped 4x and 16x (the Motion arrays repeated in
 time, the root's translation shifted horizontally by the clip's net travel plus one frame's step,
@@ -88,7 +89,7 @@ def measure(clip: Path, loops: int, case: str) -> dict:
     from foot_contact_physics.addon.scene_import import load_armature
     from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
     from foot_contact_physics.core.procedural_walk import procedural_walk
-    from foot_contact_physics.core.simulate import load_simulation_settings
+    from foot_contact_physics.core.simulate import substeps_per_frame
 
     seconds = {}
     clock = time.perf_counter
@@ -125,12 +126,13 @@ def measure(clip: Path, loops: int, case: str) -> dict:
         layout = False if clip == GENERATED else source_channel_layout(clip)
         export_bvh(result.motion, modes, Path(tmp) / "out.bvh", layout)
         seconds["export"] = clock() - t
-    substeps = load_simulation_settings(CleanSettings().simulation)["substeps"]
+    substeps = substeps_per_frame(cleaner.simulation.settings["step_rate"], result.reference.fps)
     return {
         "clip": clip.stem,
         "loops": loops,
         "frames": motion.n_frames,
         "fps": motion.fps,
+        "substeps": substeps,
         "steps": (motion.n_frames - 1) * substeps,
         "resyncs": len(result.simulation.resynced),
         "seconds": seconds,

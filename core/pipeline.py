@@ -97,6 +97,7 @@ class CleanResult:
         return {
             "frames": int(self.reference.n_frames),
             "fps": float(self.reference.fps),
+            "substeps_per_frame": int(sim.substeps),  # QP steps a frame: the step rate at this fps
             "dof": int(self.character.dof),
             "total_mass_kg": float(self.character.total_mass),
             "resynced_frames": [int(f + offset) for f in sim.resynced],

@@ -1,19 +1,22 @@
 """The simulation loop: the character tracks its reference through the per-step QP.
 
-Per mocap frame f -> f + 1: `substeps` QP steps of dt = 1 / (fps * substeps) [s]; the reference of
-each substep is interpolated on the configuration manifold between frames f and f + 1 (the mocap's,
-or with a balance planner its plan for those frames), and the contacts are the schedule's at frame
-f. Failures are never silent: a step the QP cannot solve even relaxed, or a fall (centre of mass too
-low or root too far from the tracked root for some frames), re-syncs the state to the reference,
-and every such frame is recorded in the result. Both rewind: the state re-syncs at the frame where
-the body began to drift away (the onset, else at the next frame) and the frames after it are
-simulated again, so that the result holds no falling poses; a drift still going at the clip's last
-frame counts as a fall there. Passive frames (lying on the floor) are not
-simulated: the reference passes through and the state starts again from it.
+Per mocap frame f -> f + 1: n = `substeps_per_frame(step_rate, fps)` QP steps of dt = 1 / (fps * n)
+[s], so that the QP steps at least `step_rate` [Hz] times a second (to within 0.5 %) at any frame rate
+(240 Hz: 8 a frame at 30 fps, 4 at 60); the reference of each substep is interpolated on the configuration
+manifold between frames f and f + 1 (the mocap's, or with a balance planner its plan for those
+frames), and the contacts are the schedule's at frame f. Failures are never silent: a step the QP
+cannot solve even relaxed, or a fall (centre of mass too low or root too far from the tracked root
+for some frames), re-syncs the state to the reference, and every such frame is recorded in the
+result. Both rewind: the state re-syncs at the frame where the body began to drift away (the onset,
+else at the next frame) and the frames after it are simulated again, so that the result holds no
+falling poses; a drift still going at the clip's last frame counts as a fall there. Passive frames
+(lying on the floor) are not simulated: the reference passes through and the state starts again
+from it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +33,7 @@ from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
 
 SIMULATION_SCHEMA = {
-    "substeps": Field(int, low=1, high=100),
+    "step_rate": Field(float, low=30.0, high=2000.0),
     "qp": Field(str),
     "fall": {
         "height": Field(float, low=0.0),
@@ -42,6 +45,18 @@ SIMULATION_SCHEMA = {
     "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
     "resync_blend": Field(float, low=0.0),
 }
+
+
+# A frame rate is often a rounded frame time (BVH's 0.016667 s is 59.9988 fps) or NTSC's 1000/1001
+# of a whole rate: within this fraction the step rate counts as met, so 60 fps takes 4 at 240 Hz, not 5.
+STEP_RATE_TOLERANCE = 0.005
+
+
+def substeps_per_frame(step_rate: float, fps: float) -> int:
+    """QP steps per mocap frame so that the QP steps at least `step_rate` [Hz] times a second at
+    `fps` [Hz], to within STEP_RATE_TOLERANCE: ceil(step_rate / fps), at least 1 (240 Hz: 8 at
+    30 fps and at 29.97, 4 at 60, 10 at 24 and 25)."""
+    return max(1, math.ceil(step_rate / fps * (1.0 - STEP_RATE_TOLERANCE)))
 
 
 def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
@@ -115,6 +130,7 @@ class SimulationResult:
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
     pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
     passed: list[int] = field(default_factory=list)  # frames not simulated (the reference passes through)
+    substeps: int = 0  # QP steps per frame of the last frame simulated (step_rate and fps decide it)
 
 
 class Simulation:
@@ -195,7 +211,7 @@ class Simulation:
     def step(self) -> None:
         """Simulate frame `frame` -> `frame` + 1 (after a rewind `frame` went back: an earlier one)."""
         f, ref, r = self.frame, self.reference, self.result
-        substeps = self.settings["substeps"]
+        substeps = substeps_per_frame(self.settings["step_rate"], ref.fps)  # read afresh: a UI may set it
         dt = 1.0 / (ref.fps * substeps)
         last = min(f + 1, ref.n_frames - 1)
         if self.passive[f]:
@@ -209,6 +225,7 @@ class Simulation:
             (q_a, v_a), (q_b, v_b) = (ref.q[f], ref.v[f]), (ref.q[last], ref.v[last])
         else:
             (q_a, v_a), (q_b, v_b) = self.planner.current(), self.planner.plan(f, self.q, self.v)
+        r.substeps = substeps
         for i in range(substeps):
             s = i / substeps
             q_ref = pin.interpolate(self.model, q_a, q_b, s)

@@ -381,11 +381,11 @@ def test_a_malformed_user_preset_names_the_key_and_changes_nothing(
 def test_a_malformed_simulation_preset_names_the_key(walk, capfd, tmp_path):
     preset = tmp_path / "typo.toml"
     preset.write_text(
-        (PRESETS_DIR / "simulation" / "default.toml").read_text().replace("substeps", "substep")
+        (PRESETS_DIR / "simulation" / "default.toml").read_text().replace("step_rate =", "steprate =")
     )
     bpy.context.scene.foot_contact.simulation_preset = str(preset)
     message = error_line(capfd)
-    assert message.startswith(f"{preset}: unknown key 'substep' (known keys: ")
+    assert message.startswith(f"{preset}: unknown key 'steprate' (known keys: ")
 
 
 # -- a schedule or a solver the physics cannot follow: recovered, baked and reported per frame -------

@@ -1,5 +1,7 @@
 """The simulation on real clips: at every QP step the physics holds, and failures are recorded."""
 
+from collections import Counter
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -9,7 +11,7 @@ from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
 from foot_contact_physics.core.procedural_walk import procedural_walk
-from foot_contact_physics.core.simulate import blended_into_resyncs
+from foot_contact_physics.core.simulate import STEP_RATE_TOLERANCE, blended_into_resyncs, substeps_per_frame
 
 CLIPS = ["bandai_2_walk-turn-left_normal_001.bvh", "cmu_07_01_walk.bvh"]
 
@@ -42,8 +44,9 @@ def simulated(request):
 
 
 def test_every_step_obeys_the_equations_of_motion(simulated):
-    _, steps = simulated
-    assert len(steps) >= 59 * 8
+    cleaner, steps = simulated
+    sim = cleaner.simulation
+    assert len(steps) >= 59 * substeps_per_frame(sim.settings["step_rate"], sim.reference.fps)
     assert max(r.eom_residual for r, _ in steps if r.solved) < 1e-6
 
 
@@ -85,6 +88,55 @@ def test_recoveries_are_recorded_in_the_report(simulated):
     assert len(sim.resynced) <= len(causes)
     assert all(any(f <= c + 1 for c in causes) for f in sim.resynced)
     assert report["frames"] == 60
+    assert report["substeps_per_frame"] == {30: 8, 60: 4}[round(report["fps"])]  # 240 Hz
+
+
+@pytest.mark.parametrize(("fps", "substeps"), [(30, 8), (60, 4), (120, 2), (24, 10), (25, 10), (240, 1)])
+def test_the_substeps_a_frame_meet_the_step_rate(fps, substeps):
+    assert substeps_per_frame(240.0, fps) == substeps
+    assert 1.0 / (fps * substeps) <= 1.0 / 240.0 * (1 + 1e-12)  # dt: at least the step rate
+    assert substeps == 1 or 1.0 / (fps * (substeps - 1)) > 1.0 / 240.0  # and no more steps than that
+
+
+@pytest.mark.parametrize(
+    ("fps", "substeps"), [(1 / 0.016667, 4), (1 / 0.0333333, 8), (30000 / 1001, 8), (24000 / 1001, 10)]
+)
+def test_a_rounded_frame_rate_takes_the_whole_rates_substeps(fps, substeps):
+    """BVH's rounded frame times and NTSC's 1000/1001 rates miss 240 Hz by at most 0.1 %: no extra step."""
+    assert substeps_per_frame(240.0, fps) == substeps
+    assert fps * substeps >= 240.0 * (1 - STEP_RATE_TOLERANCE) and fps * (substeps - 1) < 240.0
+
+
+def test_a_frame_rate_further_off_takes_one_step_more():
+    assert substeps_per_frame(240.0, 29.5) == 9  # 8 would step at 236 Hz, 1.7 % short
+    assert substeps_per_frame(240.0, 30.3) == 8  # over: 242 Hz
+
+
+def test_the_step_rate_is_at_least_one_step_a_frame():
+    assert substeps_per_frame(30.0, 120.0) == 1
+    assert substeps_per_frame(2000.0, 30.0) == 67
+
+
+def test_a_60_fps_clip_steps_at_the_step_rate_read_afresh_every_frame():
+    """240 Hz at 60 fps: 4 QP steps of 1/240 s a frame; the setting changed after construction (as
+    the operator does) takes effect from the next frame."""
+    cleaner = Cleaner(procedural_walk(fps=60, seconds=0.5))
+    sim = cleaner.simulation
+    assert sim.settings["step_rate"] == 240.0
+    calls, step = [], sim.qp.step
+
+    def counting(q, v, q_ref, v_ref, a_ref, active, dt):
+        calls.append((sim.frame, dt))
+        return step(q, v, q_ref, v_ref, a_ref, active, dt)
+
+    sim.qp.step = counting
+    cleaner.advance(2)
+    sim.settings["step_rate"] = 120.0
+    cleaner.advance(1)
+    assert not sim.result.resynced
+    assert Counter(f for f, _ in calls) == {0: 4, 1: 4, 2: 2}
+    assert [dt for _, dt in calls] == pytest.approx([1 / 240] * 8 + [1 / 120] * 2)
+    assert sim.result.substeps == 2
 
 
 def test_an_unsolvable_step_is_relaxed_and_reported():

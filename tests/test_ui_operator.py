@@ -32,6 +32,7 @@ from foot_contact_physics.addon.operators import CleanRun, start_job  # noqa: E4
 from foot_contact_physics.addon.overlay import RESULTS, frame_lines  # noqa: E402
 from foot_contact_physics.core.motion import Motion, Skeleton  # noqa: E402
 from foot_contact_physics.core.procedural_walk import procedural_walk, walk_skeleton  # noqa: E402
+from foot_contact_physics.core.simulate import load_simulation_settings  # noqa: E402
 
 pytestmark = pytest.mark.blender_api
 
@@ -217,6 +218,18 @@ def test_overridden_contacts_change_the_schedule_the_core_uses(walk):
     assert bpy.ops.footcontact.set_contact(state="AUTO", foot="BOTH", span="PREVIEW") == {"FINISHED"}
     job = start_job(bpy.context)
     assert np.array_equal(job.cleaner.schedule.foot("left").active[down - offset], left[down - first])
+
+
+def test_the_step_rate_reaches_the_simulation(walk):
+    """The sidebar's step rate (default the preset's) sets the substeps of every frame: 120 Hz at
+    30 fps is 4."""
+    settings = bpy.context.scene.foot_contact
+    assert settings.step_rate == load_simulation_settings()["step_rate"]
+    settings.step_rate = 120.0
+    job = start_job(bpy.context)
+    assert job.cleaner.simulation.settings["step_rate"] == 120.0
+    job.cleaner.advance(1)
+    assert job.cleaner.simulation.result.substeps == 4
 
 
 def test_custom_range_to_an_nla_strip(walk):
