@@ -207,7 +207,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--case", default="case1")
     parser.add_argument("--form", default="condensed", choices=("condensed", "full"))
-    parser.add_argument("--dt", type=float, default=1 / 240)
+    parser.add_argument("--dt", type=float, default=1 / 120)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     report(args.steps, args.repeats, args.case, args.form, args.dt)

@@ -235,13 +235,13 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
 
 
 def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
-    """50 N s forward as the left foot lifts: the right foot's next stride is planned more than
+    """55 N s forward as the left foot lifts: the right foot's next stride is planned more than
     `trigger` of the mocap's step longer, so its touchdown moves later, in the planner's schedule and
     the simulation's, its swing warped onto the longer duration; a reset before it undoes the move.
     (It moves no push limit of bench/bench_push.py and changes none of the shared clips.)"""
     motion = walk(None)
     frame = push_frame(motion)
-    cleaner = pushed(motion, "default", frame, 50.0 * direction(motion, frame, sideways=False))
+    cleaner = pushed(motion, "default", frame, 55.0 * direction(motion, frame, sideways=False))
     sim, planner = cleaner.simulation, cleaner.simulation.planner
     while not cleaner.done:
         cleaner.advance(50)

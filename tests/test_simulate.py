@@ -88,7 +88,7 @@ def test_recoveries_are_recorded_in_the_report(simulated):
     assert len(sim.resynced) <= len(causes)
     assert all(any(f <= c + 1 for c in causes) for f in sim.resynced)
     assert report["frames"] == 60
-    assert report["substeps_per_frame"] == {30: 8, 60: 4}[round(report["fps"])]  # 240 Hz
+    assert report["substeps_per_frame"] == {30: 4, 60: 2}[round(report["fps"])]  # 120 Hz
 
 
 @pytest.mark.parametrize(("fps", "substeps"), [(30, 8), (60, 4), (120, 2), (24, 10), (25, 10), (240, 1)])
@@ -118,11 +118,11 @@ def test_the_step_rate_is_at_least_one_step_a_frame():
 
 
 def test_a_60_fps_clip_steps_at_the_step_rate_read_afresh_every_frame():
-    """240 Hz at 60 fps: 4 QP steps of 1/240 s a frame; the setting changed after construction (as
-    the operator does) takes effect from the next frame."""
+    """120 Hz (the preset's) at 60 fps: 2 QP steps of 1/120 s a frame; the setting changed after
+    construction (as the operator does) takes effect from the next frame: 240 Hz, 4 of 1/240 s."""
     cleaner = Cleaner(procedural_walk(fps=60, seconds=0.5))
     sim = cleaner.simulation
-    assert sim.settings["step_rate"] == 240.0
+    assert sim.settings["step_rate"] == 120.0
     calls, step = [], sim.qp.step
 
     def counting(q, v, q_ref, v_ref, a_ref, active, dt):
@@ -131,12 +131,12 @@ def test_a_60_fps_clip_steps_at_the_step_rate_read_afresh_every_frame():
 
     sim.qp.step = counting
     cleaner.advance(2)
-    sim.settings["step_rate"] = 120.0
+    sim.settings["step_rate"] = 240.0
     cleaner.advance(1)
     assert not sim.result.resynced
-    assert Counter(f for f, _ in calls) == {0: 4, 1: 4, 2: 2}
-    assert [dt for _, dt in calls] == pytest.approx([1 / 240] * 8 + [1 / 120] * 2)
-    assert sim.result.substeps == 2
+    assert Counter(f for f, _ in calls) == {0: 2, 1: 2, 2: 4}
+    assert [dt for _, dt in calls] == pytest.approx([1 / 120] * 4 + [1 / 240] * 4)
+    assert sim.result.substeps == 4
 
 
 def test_an_unsolvable_step_is_relaxed_and_reported():

@@ -221,15 +221,15 @@ def test_overridden_contacts_change_the_schedule_the_core_uses(walk):
 
 
 def test_the_step_rate_reaches_the_simulation(walk):
-    """The sidebar's step rate (default the preset's) sets the substeps of every frame: 120 Hz at
-    30 fps is 4."""
+    """The sidebar's step rate (default the preset's) sets the substeps of every frame: 240 Hz at
+    30 fps is 8."""
     settings = bpy.context.scene.foot_contact
     assert settings.step_rate == load_simulation_settings()["step_rate"]
-    settings.step_rate = 120.0
+    settings.step_rate = 240.0
     job = start_job(bpy.context)
-    assert job.cleaner.simulation.settings["step_rate"] == 120.0
+    assert job.cleaner.simulation.settings["step_rate"] == 240.0
     job.cleaner.advance(1)
-    assert job.cleaner.simulation.result.substeps == 4
+    assert job.cleaner.simulation.result.substeps == 8
 
 
 def test_custom_range_to_an_nla_strip(walk):
