@@ -9,7 +9,7 @@ Stages: import (`load_armature`), read (`read_motion`), model (rig, character, r
 and after), bake (`write_action`), export (`export_bvh` in the source's layout). The real-time
 factor is the clip's duration over the wall time of import through bake (metrics and export
 excluded: a user in Blender pays neither). Steps per second: QP steps ((frames - 1) * substeps, the
-substeps a frame that the simulation preset's step rate gives at the clip's fps) over the simulate
+substeps a frame that the simulation used: its step rate at the clip's fps) over the simulate
 stage. The load average (1 min, at the end of each row's process) says how busy the machine was;
 the length table also gives the simulate stage's CPU time, which another job on a busy machine
 disturbs less than the wall time.
@@ -89,7 +89,6 @@ def measure(clip: Path, loops: int, case: str) -> dict:
     from foot_contact_physics.addon.scene_import import load_armature
     from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
     from foot_contact_physics.core.procedural_walk import procedural_walk
-    from foot_contact_physics.core.simulate import substeps_per_frame
 
     seconds = {}
     clock = time.perf_counter
@@ -126,7 +125,7 @@ def measure(clip: Path, loops: int, case: str) -> dict:
         layout = False if clip == GENERATED else source_channel_layout(clip)
         export_bvh(result.motion, modes, Path(tmp) / "out.bvh", layout)
         seconds["export"] = clock() - t
-    substeps = substeps_per_frame(cleaner.simulation.settings["step_rate"], result.reference.fps)
+    substeps = result.simulation.substeps  # what the simulation used at the clip's fps
     return {
         "clip": clip.stem,
         "loops": loops,

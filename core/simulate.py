@@ -1,17 +1,17 @@
 """The simulation loop: the character tracks its reference through the per-step QP.
 
 Per mocap frame f -> f + 1: n = `substeps_per_frame(step_rate, fps)` QP steps of dt = 1 / (fps * n)
-[s], so that the QP steps at least `step_rate` [Hz] times a second (to within 0.5 %) at any frame rate
-(the preset's 120 Hz: 4 a frame at 30 fps, 2 at 60); the reference of each substep is interpolated
-on the configuration manifold between frames f and f + 1 (the mocap's, or with a balance planner its
-plan for those frames), and the contacts are the schedule's at frame f. Failures are never silent:
-a step the QP cannot solve even relaxed, or a fall (centre of mass too low or root too far from the
-tracked root for some frames), re-syncs the state to the reference, and every such frame is recorded in the
-result. Both rewind: the state re-syncs at the frame where the body began to drift away (the onset,
-else at the next frame) and the frames after it are simulated again, so that the result holds no
-falling poses; a drift still going at the clip's last frame counts as a fall there. Passive frames
-(lying on the floor) are not simulated: the reference passes through and the state starts again
-from it.
+[s], so that the QP steps at least `step_rate` [Hz] times a second (to within 0.5 %) at any frame
+rate (the preset's 120 Hz: 4 a frame at 30 fps, 2 at 60); the reference of each substep is
+interpolated on the configuration manifold between frames f and f + 1 (the mocap's, or with a
+balance planner its plan for those frames), and the contacts are the schedule's at frame f. Failures
+are never silent: a step the QP cannot solve even relaxed, or a fall (centre of mass too low or root
+too far from the tracked root for some frames), re-syncs the state to the reference, and every such
+frame is recorded in the result. Both rewind: the state re-syncs at the frame where the body began
+to drift away (the onset, else at the next frame) and the frames after it are simulated again, so
+that the result holds no falling poses; a drift still going at the clip's last frame counts as a
+fall there. Passive frames (lying on the floor) are not simulated: the reference passes through and
+the state starts again from it.
 """
 
 from __future__ import annotations
