@@ -58,6 +58,13 @@ QP_SCHEMA = {
         "gap_full": Field(float, low=0.0),
         "gap_zero": Field(float, low=0.0),
     },
+    "centroidal": {
+        "com_weight": Field(float, low=0.0),
+        "com_kp": Field(float, low=0.0),
+        "com_kd": Field(float, low=0.0),
+        "angular_weight": Field(float, low=0.0),
+        "angular_kd": Field(float, low=0.0),
+    },
     "solver": {
         "eps_abs": Field(float, low=1e-12, high=1.0),
         "eps_rel": Field(float, low=0.0, high=1.0),
@@ -92,6 +99,7 @@ class QPSettings:
     margin: float  # [m/s^2, rad/s^2] cone rows and joint bounds are tightened by this in the QP
     limits: ForceLimits
     solver: SolverSettings
+    centroidal: dict[str, float]  # com_weight, com_kp [1/s^2], com_kd [1/s], angular_weight, angular_kd [1/s]
 
 
 def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
@@ -117,6 +125,7 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
             **{k: fo[k] for k in ("max_body_weights", "ramp_on", "ramp_off", "gap_full", "gap_zero")}
         ),
         solver=SolverSettings(**d["solver"]),
+        centroidal=d["centroidal"],
     )
 
 
@@ -207,9 +216,14 @@ class TrackingQP:
             cols = support_columns(self.model, self.model.frames[f].parentJoint)
             p_mask[np.ix_(cols, cols)] = True
         p_mask[self.c_lam, self.c_lam] = True
+        ce = s.centroidal
+        self._centroidal = ce["com_weight"] > 0 or ce["angular_weight"] > 0
+        if self._centroidal:  # the momentum rates are sums over all forces: the lambda block is dense
+            p_mask[np.ix_(self.c_lam, self.c_lam)] = True
         self.P_pattern = FixedPattern(p_mask, upper=True)
         self.P = np.zeros((self.n, self.n))
         self.P[self.c_lam, self.c_lam] = s.force_weight * s.force_scale**2
+        self._force_block = self.P[nv:, nv:][: c.n_lambda, : c.n_lambda].copy()  # w_c alone, diagonal
         a_mask = np.zeros((self.m, self.n), dtype=bool)
         if full:
             for j in range(1, self.model.njoints):  # M_ij != 0 only when i, j are on one branch
@@ -305,7 +319,8 @@ class TrackingQP:
         c.update(self.kin, active, dt)
         qdd_d = s.kp * pin.difference(self.model, q, q_ref) + s.kd * (v_ref - v) + a_ref
         # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
-        E, r = self._end_effector_terms(v, q_ref, v_ref, a_ref, active)
+        pin.forwardKinematics(self.model, self.data_ref, q_ref, v_ref, a_ref)
+        E, r = self._end_effector_terms(v, active)
         # E^T E from two buffers: numpy's syrk path for one (then mirrored) costs more at this size
         np.matmul(E.T, E.copy(), out=self.P[:nv, :nv])
         self._qdd_diag += s.weight
@@ -326,8 +341,42 @@ class TrackingQP:
         A[cone, :nv] = c.cone_rows
         np.add(c.cone_lower, s.margin, out=self.l[cone])
         np.divide(c.force_upper, s.force_scale, out=self.u[self._force])
+        if self._centroidal:
+            self._centroidal_terms()
 
-    def _end_effector_terms(self, v, q_ref, v_ref, a_ref, active) -> tuple[np.ndarray, np.ndarray]:
+    def _centroidal_terms(self) -> None:
+        """Costs on the centre of mass's acceleration and the angular momentum's rate, both linear in
+        the contact forces (Newton and Euler for the whole body, world frame, per unit mass):
+        com_weight/2 |sum f / m + g - a_d|^2, a_d = a_r + com_kp (c_r - c) + com_kd (cdot_r - cdot);
+        angular_weight/2 |sum (p - c) x f / m - r_d|^2, r_d = (Ldot_r + angular_kd (L_r - L)) / m,
+        L about the centre of mass. They let the body keep its balance against the joints' tracking
+        (the reference's momentum is not always one that its contacts can make)."""
+        m, d, dr, s, c = self.model, self.data, self.data_ref, self.settings, self.contacts
+        ce, k = s.centroidal, s.force_scale / self._mass
+        level = pin.KinematicLevel
+        pin.centerOfMass(m, d, level.VELOCITY, False)  # compute_terms ran the kinematics at (q, v)
+        pin.centerOfMass(m, dr, level.ACCELERATION, False)  # assemble ran them at the reference's
+        block, linear = self._force_block.copy(), self.q[self._lam]
+        linear[:] = 0.0
+        if ce["com_weight"] > 0:
+            rows = c.gen_dirs.T * k  # (3, n_lambda): sum f / m of x
+            want = (
+                dr.acom[0] + ce["com_kp"] * (dr.com[0] - d.com[0]) + ce["com_kd"] * (dr.vcom[0] - d.vcom[0])
+            )
+            want -= m.gravity.linear
+            block += ce["com_weight"] * rows.T @ rows
+            linear -= ce["com_weight"] * rows.T @ want
+        if ce["angular_weight"] > 0:
+            arms = self.kin.position[c.gen_point] - d.com[0]
+            rows = np.cross(arms, c.gen_dirs).T * k  # (3, n_lambda): torque about the COM / m
+            pin.computeCentroidalMomentum(m, d)
+            pin.computeCentroidalMomentumTimeVariation(m, dr)
+            want = (dr.dhg.angular + ce["angular_kd"] * (dr.hg.angular - d.hg.angular)) / self._mass
+            block += ce["angular_weight"] * rows.T @ rows
+            linear -= ce["angular_weight"] * rows.T @ want
+        self.P[self._lam, self._lam] = block
+
+    def _end_effector_terms(self, v, active) -> tuple[np.ndarray, np.ndarray]:
         """Weighted rows sqrt(w) J_k (6K, nv) and targets sqrt(w) (pdd_k,d - dJ_k v) (6K,).
 
         Per end effector 6 rows, world-aligned at the frame: linear then angular. The error of the
@@ -338,7 +387,6 @@ class TrackingQP:
         m, d, dr, s = self.model, self.data, self.data_ref, self.settings
         if not self._ee_frames:
             return self._ee_rows, self._ee_err  # (0, nv), (0,)
-        pin.forwardKinematics(m, dr, q_ref, v_ref, a_ref)
         err, vel_ref, acc_ref = self._ee_err, self._ee_vel_ref, self._ee_acc_ref
         lwa = pin.LOCAL_WORLD_ALIGNED
         jacobians, rates, errors, velocities, accelerations = [], [], [], [], []

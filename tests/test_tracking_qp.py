@@ -136,9 +136,8 @@ def _run(stand: Stand, qp: TrackingQP, steps: int, schedule=None, check=None):
     return outs, q, v
 
 
-def test_every_step_meets_the_physics_and_the_contact_model(stand):
-    qp = stand.qp()
-    chk = Checker(stand, qp)
+def _physics_check(stand: Stand, qp: TrackingQP, chk: Checker):
+    """A per-step check for `_run`: the equations of motion, pyramids, cone rows and bounds hold."""
     mu = qp.contacts.layout.case.mu
 
     def check(k, q, v, out, active):
@@ -155,7 +154,13 @@ def test_every_step_meets_the_physics_and_the_contact_model(stand):
         assert (np.abs(knee) <= KNEE_BOUND + 1e-9).all()
         assert (out.lam <= c.force_upper + 1e-9).all()
 
-    outs, q, v = _run(stand, qp, 240, check=check)
+    return check
+
+
+def test_every_step_meets_the_physics_and_the_contact_model(stand):
+    qp = stand.qp()
+    chk = Checker(stand, qp)
+    outs, q, v = _run(stand, qp, 240, check=_physics_check(stand, qp, chk))
     # it stands: the soles neither slide nor sink, the ground carries the weight on average
     moved = chk.jacobians(q, v)[2] - chk.jacobians(stand.q0, np.zeros(stand.model.nv))[2]
     assert np.abs(moved[:, :2]).max() < 1e-3 and moved[:, 2].min() > -1e-3
@@ -308,3 +313,51 @@ def test_a_pivot_cone_holds_while_its_foot_stands_rolled_on_an_edge(stand):
             assert np.isfinite(rows).all()  # ... and its cone holds
         elif site.name.startswith("left_b") and outward * (qp.kin.motion[n_force + s, 1] - left) < 0:
             assert height[n_force + s] > tol and np.isinf(rows).all()  # the inner edge is lifted
+
+
+CENTROIDAL = {"com_weight": 10.0, "com_kp": 50.0, "com_kd": 14.0, "angular_weight": 100.0, "angular_kd": 10.0}
+
+
+def _momentum_errors(stand: Stand, centroidal: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Per step, |a_com - a_d| [m/s^2] and |Ldot - Ldot_d| / m [m^2/s^2] of the QP's result against
+    the targets of the centroidal terms (presets/qp/default.toml), both from Pinocchio at (q, v,
+    qdd); the physics checks hold at every step."""
+    ce = CENTROIDAL
+    qp = stand.qp(centroidal=centroidal)
+    chk = Checker(stand, qp)
+    physics = _physics_check(stand, qp, chk)
+    m, d, dr = stand.model, stand.model.createData(), stand.model.createData()
+    mass = pin.computeTotalMass(m)
+    com_err, ang_err = [], []
+
+    def check(k, q, v, out, active):
+        physics(k, q, v, out, active)
+        q_r, v_r, a_r = stand.reference(k * DT)
+        pin.centerOfMass(m, d, q, v, out.qdd)
+        pin.centerOfMass(m, dr, q_r, v_r, a_r)
+        # Newton for the whole body: the forces make the centre of mass's acceleration
+        assert np.allclose(out.forces.sum(axis=0) / mass + m.gravity.linear, d.acom[0], atol=1e-6)
+        want = dr.acom[0] + ce["com_kp"] * (dr.com[0] - d.com[0]) + ce["com_kd"] * (dr.vcom[0] - d.vcom[0])
+        com_err.append(np.linalg.norm(d.acom[0] - want))
+        rate = pin.computeCentroidalMomentumTimeVariation(m, d, q, v, out.qdd).angular
+        h = pin.computeCentroidalMomentum(m, d, q, v).angular
+        ref = pin.computeCentroidalMomentumTimeVariation(m, dr, q_r, v_r, a_r)
+        target = ref.angular + ce["angular_kd"] * (dr.hg.angular - h)
+        ang_err.append(np.linalg.norm(rate - target) / mass)
+
+    _run(stand, qp, 120, check=check)
+    return np.array(com_err), np.array(ang_err)
+
+
+def test_the_centroidal_terms_steer_the_momentum_and_keep_the_physics(stand):
+    """Off by default; on, the centre of mass's acceleration and the angular momentum's rate come
+    closer to their targets (the reference's, with feedback) the more they weigh, while every step
+    stays physical."""
+    assert load_qp_settings().centroidal["com_weight"] == 0.0
+    assert load_qp_settings().centroidal["angular_weight"] == 0.0
+    com, ang = [], []
+    for w in (0.0, 10.0, 100.0):
+        com.append(_momentum_errors(stand, {**CENTROIDAL, "com_weight": w, "angular_weight": 0.0})[0].mean())
+        ang.append(_momentum_errors(stand, {**CENTROIDAL, "com_weight": 0.0, "angular_weight": w})[1].mean())
+    assert com[0] > com[1] > com[2] and com[2] < 0.5 * com[0], com
+    assert ang[0] > ang[1] > ang[2] and ang[2] < 0.5 * ang[0], ang
