@@ -141,6 +141,21 @@ def character_preset(name: str) -> dict:
     return character_settings(path=path)
 
 
+def simulation_preset(name: str) -> str:
+    """The simulation preset `name` (presets/simulation/<name>.toml) or at path `name` (*.toml),
+    checked with the QP preset it names; a file comes back as a full path (workers may start
+    elsewhere)."""
+    path = preset_path("simulation", name)
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in (PRESETS_DIR / "simulation").glob("*.toml")))
+        raise PresetError(f"no simulation preset {name!r} (presets: {known}; or give a .toml file)")
+    from ..core.simulate import load_simulation_settings
+    from ..core.tracking_qp import load_qp_settings
+
+    load_qp_settings(load_simulation_settings(path)["qp"])
+    return str(path.resolve()) if path.suffix == ".toml" else name
+
+
 def plan(paths: list[Path], output: Path | None, out_dir: Path | None) -> list[Job]:
     """A job per input file. Folders give their .bvh/.fbx/.blend files, sorted, without earlier
     outputs (NAME.physics.EXT). Missing or unsupported files become failed jobs, so the rest run."""

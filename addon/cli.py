@@ -73,6 +73,13 @@ def _add_clean(sub, common: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="character preset: a name in presets/character (default, female) or a .toml file",
     )
+    clean.add_argument(
+        "--simulation",
+        default="default",
+        metavar="NAME",
+        help="simulation preset: a name in presets/simulation or a .toml file of the same keys (step rate, "
+        "fall limits, and `qp`: the QP preset, e.g. one with the balance terms on)",
+    )
     clean.add_argument("--fps", type=_positive, help="frame rate override (the file's header may lie)")
     clean.add_argument("--mass", type=_positive, help="total mass in kg (default from the character preset)")
     clean.add_argument("--mu", type=_positive, help="friction coefficient (default from the case)")
@@ -124,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
 def _clean(args: argparse.Namespace) -> int:
     from ..core.pipeline import CleanSettings
     from ..core.presets import PresetError
-    from .batch import UsageError, character_preset, run_batch
+    from .batch import UsageError, character_preset, run_batch, simulation_preset
 
     try:
         _check_friction(args.mu)
@@ -135,6 +142,7 @@ def _clean(args: argparse.Namespace) -> int:
             fps=args.fps,
             frames=args.frames,
             character=character_preset(args.preset),
+            simulation=simulation_preset(args.simulation),
             planner=None if args.no_planner else "default",
         )
         return run_batch(

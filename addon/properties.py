@@ -171,7 +171,8 @@ class FootContactSettings(bpy.types.PropertyGroup):
         name="Simulation Preset",
         description="The simulation's preset (step rate aside, which is set above): a name in "
         "presets/simulation, or a .toml file of the same keys, whose `qp` names the solver preset "
-        "likewise; empty: default",
+        "likewise (a file relative to the preset's folder; e.g. one with the balance terms on); "
+        "empty: default",
         default="default",
     )
     use_planner: BoolProperty(

@@ -60,9 +60,14 @@ def substeps_per_frame(step_rate: float, fps: float) -> int:
 
 
 def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
-    """presets/simulation/<name>.toml (or a TOML path), checked."""
+    """presets/simulation/<name>.toml (or a TOML path), checked. A `qp` that names a .toml file by a
+    relative path is taken relative to this preset's folder (returned as a full path)."""
     path = preset_path("simulation", name_or_path)
-    return load_preset(path, SIMULATION_SCHEMA)
+    settings = load_preset(path, SIMULATION_SCHEMA)
+    qp = Path(settings["qp"])
+    if qp.suffix == ".toml" and not qp.is_absolute():
+        settings["qp"] = str(path.resolve().parent / qp)
+    return settings
 
 
 def contact_points(character: Character) -> list[ContactPoint]:

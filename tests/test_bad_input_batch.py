@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -25,6 +26,7 @@ from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.motion import Motion, Skeleton
 from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.procedural_walk import procedural_walk
+from foot_contact_physics.core.simulate import load_simulation_settings, substeps_per_frame
 
 pytestmark = pytest.mark.blender_api
 TRACEBACK = "Traceback (most recent call last)"
@@ -287,6 +289,60 @@ def test_malformed_preset_on_the_command_line_names_file_and_key(corpus, tmp_pat
     assert err.startswith(f"footcontact clean: error: {preset}: ") and words in err
     assert TRACEBACK not in err
     assert not (tmp_path / "out").exists() and digests(corpus) == before
+
+
+def _simulation_preset(folder: Path, qp_text: str, step_rate: float = 120.0) -> Path:
+    """A simulation preset in `folder` that names the QP preset qp.toml beside it (text `qp_text`)."""
+    text = (PRESETS_DIR / "simulation" / "default.toml").read_text()
+    old_rate, old_qp = "step_rate = 120.0", 'qp = "default"'
+    assert old_rate in text and old_qp in text
+    (folder / "qp.toml").write_text(qp_text)
+    path = folder / "sim.toml"
+    path.write_text(text.replace(old_rate, f"step_rate = {step_rate}").replace(old_qp, 'qp = "qp.toml"'))
+    return path
+
+
+def test_a_simulation_preset_naming_a_malformed_qp_preset_is_a_usage_error(corpus, tmp_path, capsys):
+    qp_text = (PRESETS_DIR / "qp" / "default.toml").read_text().replace("com_weight =", "com_wieght =")
+    preset = _simulation_preset(tmp_path, qp_text)
+    before = digests(corpus)
+    with pytest.raises(SystemExit) as exit_info:
+        main(
+            [
+                "clean",
+                str(corpus / "walk00.bvh"),
+                "--out-dir",
+                str(tmp_path / "out"),
+                "--simulation",
+                str(preset),
+            ]
+        )
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"footcontact clean: error: {tmp_path / 'qp.toml'}: ") and "com_wieght" in err
+    assert not (tmp_path / "out").exists() and digests(corpus) == before
+
+
+def test_a_simulation_preset_from_the_command_line_reaches_the_workers(corpus, tmp_path, monkeypatch):
+    """Its step rate and its QP preset (the balance terms on, relative to the preset's folder) are
+    the ones the clean uses, from a worker started elsewhere."""
+    qp_text = (PRESETS_DIR / "qp" / "default.toml").read_text()
+    for old, new in (
+        ("com_weight = 0.0", "com_weight = 10.0"),
+        ("angular_weight = 0.0", "angular_weight = 100.0"),
+    ):
+        assert old in qp_text
+        qp_text = qp_text.replace(old, new)
+    preset = _simulation_preset(tmp_path, qp_text, step_rate=240.0)
+    monkeypatch.chdir(corpus)  # the preset is given by a relative path
+    report = tmp_path / "report.json"
+    args = ["walk00.bvh", "--out-dir", str(tmp_path / "out"), "--frames", "1:20", "--json", str(report)]
+    assert main(["clean", *args, "--simulation", os.path.relpath(preset, corpus)]) == 0
+    entry = json.loads(report.read_text())["files"][0]
+    assert entry["status"] == "cleaned", entry["reason"]
+    fps = entry["report"]["fps"]
+    assert entry["report"]["substeps_per_frame"] == substeps_per_frame(240.0, fps) == 10  # 24 fps
+    assert substeps_per_frame(load_simulation_settings()["step_rate"], fps) == 5  # the default's
 
 
 def test_friction_out_of_range_on_the_command_line(corpus, capsys):
