@@ -130,12 +130,18 @@ def run_batch(
     return 0 if totals["cleaned"] == len(jobs) else 1
 
 
+def _preset_file(kind: str, name: str) -> Path:
+    """presets/<kind>/<name>.toml, or the file `name` (*.toml); PresetError naming the known ones."""
+    path = preset_path(kind, name)
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in (PRESETS_DIR / kind).glob("*.toml")))
+        raise PresetError(f"no {kind} preset {name!r} (presets: {known}; or give a .toml file)")
+    return path
+
+
 def character_preset(name: str) -> dict:
     """The character preset `name` (presets/character/<name>.toml) or at path `name` (*.toml), checked."""
-    path = preset_path("character", name)
-    if not path.is_file():
-        known = ", ".join(sorted(p.stem for p in (PRESETS_DIR / "character").glob("*.toml")))
-        raise PresetError(f"no character preset {name!r} (presets: {known}; or give a .toml file)")
+    path = _preset_file("character", name)
     from ..core.character import character_settings
 
     return character_settings(path=path)
@@ -145,10 +151,7 @@ def simulation_preset(name: str) -> str:
     """The simulation preset `name` (presets/simulation/<name>.toml) or at path `name` (*.toml),
     checked with the QP preset it names; a file comes back as a full path (workers may start
     elsewhere)."""
-    path = preset_path("simulation", name)
-    if not path.is_file():
-        known = ", ".join(sorted(p.stem for p in (PRESETS_DIR / "simulation").glob("*.toml")))
-        raise PresetError(f"no simulation preset {name!r} (presets: {known}; or give a .toml file)")
+    path = _preset_file("simulation", name)
     from ..core.simulate import load_simulation_settings
     from ..core.tracking_qp import load_qp_settings
 
