@@ -2,7 +2,7 @@
 
     uv run --no-sync python bench/bench_quality.py [--clips DIR] [--judge PATH]
     uv run --no-sync python bench/bench_quality.py --cleaned [--cases case1 case2 ...] [--out DIR]
-        [--only-clips NAME ...] [--no-planner]
+        [--only-clips NAME ...] [--no-planner] [--simulation NAME|FILE.toml]
 
 Without --cleaned, per source clip, columns:
 - ours: `core.metrics.motion_metrics` on the reference q_ref with its contact schedule (foot-plate
@@ -88,10 +88,16 @@ def clip_table(name: str, ours: dict, raw: dict, judge: dict, seconds: float) ->
 
 
 def clean_cases(
-    clip: Path, cases: list[str], out_dir: Path, plots: Path | None = None, planner: str | None = "default"
+    clip: Path,
+    cases: list[str],
+    out_dir: Path,
+    plots: Path | None = None,
+    planner: str | None = "default",
+    simulation: str = "default",
 ) -> dict[str, tuple[Path, int, float]]:
     """Per case: the cleaned BVH written into `out_dir`, its re-synced frames and the wall seconds
-    (clean and export). With `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png."""
+    (clean and export), with the simulation preset `simulation` (a name or a .toml file). With
+    `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png."""
     obj = load_armature(clip)
     motion = read_motion(obj)
     motion.name = clip.stem
@@ -100,7 +106,7 @@ def clean_cases(
     done = {}
     for case in cases:
         start = time.perf_counter()
-        settings = CleanSettings(case=case, planner=planner)
+        settings = CleanSettings(case=case, planner=planner, simulation=simulation)
         result = clean_motion(motion, settings, segment_inertias=inertias)
         path = out_dir / f"{clip.stem}.{case}.bvh"
         export_bvh(result.motion, modes, path, source_channel_layout(clip))
@@ -136,7 +142,7 @@ def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_quality_"))
     out_dir.mkdir(parents=True, exist_ok=True)
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
-    print(f"python {platform.python_version()}; cleaned BVH files in {out_dir}")
+    print(f"python {platform.python_version()}; cleaned BVH files in {out_dir}; simulation {args.simulation}")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
     cases = {clip.name: [c for c in args.cases if _selected(clip, c, args)] for clip in clips}
     with ThreadPoolExecutor(max_workers=max(1, (os.cpu_count() or 1) - 1)) as pool:
@@ -144,7 +150,7 @@ def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
         judged = {}
         for clip in clips:
             planner = None if args.no_planner else "default"
-            cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots, planner)
+            cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots, planner, args.simulation)
             for case, (path, resyncs, seconds) in cleaned.items():
                 judged[clip.name, case] = (pool.submit(run_judge, args.judge, clip, path), resyncs, seconds)
         for case in args.cases:
@@ -174,6 +180,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="where the cleaned BVH files go (default: a temp dir)")
     parser.add_argument("--plots", type=Path, help="with --cleaned: write each clean's report figures here")
     parser.add_argument("--no-planner", action="store_true", help="with --cleaned: pure tracking")
+    parser.add_argument(
+        "--simulation",
+        default="default",
+        help="with --cleaned: simulation preset, a name or a .toml file (e.g. one naming a QP preset "
+        "with the balance terms on)",
+    )
     args = parser.parse_args()
     clips = sorted(args.clips.glob("*.bvh"))
     if not clips:
