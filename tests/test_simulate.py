@@ -10,8 +10,15 @@ from conftest import MOCAP_DIR
 from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
+from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.procedural_walk import procedural_walk
-from foot_contact_physics.core.simulate import STEP_RATE_TOLERANCE, blended_into_resyncs, substeps_per_frame
+from foot_contact_physics.core.simulate import (
+    STEP_RATE_TOLERANCE,
+    blended_into_resyncs,
+    load_simulation_settings,
+    substeps_per_frame,
+)
+from foot_contact_physics.core.tracking_qp import load_qp_settings
 
 CLIPS = ["bandai_2_walk-turn-left_normal_001.bvh", "cmu_07_01_walk.bvh"]
 
@@ -241,3 +248,24 @@ def test_a_resync_does_not_jump_in_the_result():
         assert blended < 0.5 * jump  # ... the result much less
         assert r - 1 in result.blended
     assert result.report()["blended_frames"]
+
+
+def test_a_qp_preset_file_is_found_beside_the_simulation_preset(tmp_path, monkeypatch):
+    """`qp = "mine.toml"` in a simulation preset file names the file in that preset's folder, from
+    any working folder; a preset name or a full path stays as it is."""
+    text = (PRESETS_DIR / "simulation" / "default.toml").read_text()
+    qp = (PRESETS_DIR / "qp" / "default.toml").read_text().replace("com_weight = 0.0", "com_weight = 7.0")
+    (tmp_path / "presets").mkdir()
+    (tmp_path / "presets" / "mine.toml").write_text(qp)
+    for name, expected in (
+        ("mine.toml", str(tmp_path / "presets" / "mine.toml")),
+        (str(tmp_path / "presets" / "mine.toml"), str(tmp_path / "presets" / "mine.toml")),
+        ("default", "default"),
+    ):
+        path = tmp_path / "presets" / "sim.toml"
+        path.write_text(text.replace('qp = "default"', f'qp = "{name}"'))
+        monkeypatch.chdir(tmp_path)
+        settings = load_simulation_settings("presets/sim.toml")
+        assert settings["qp"] == expected
+        weight = load_qp_settings(settings["qp"]).centroidal["com_weight"]
+        assert weight == (0.0 if name == "default" else 7.0)
