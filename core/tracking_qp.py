@@ -223,7 +223,7 @@ class TrackingQP:
         self.P_pattern = FixedPattern(p_mask, upper=True)
         self.P = np.zeros((self.n, self.n))
         self.P[self.c_lam, self.c_lam] = s.force_weight * s.force_scale**2
-        self._force_block = self.P[nv:, nv:][: c.n_lambda, : c.n_lambda].copy()  # w_c alone, diagonal
+        self._force_block = self.P[np.ix_(self.c_lam, self.c_lam)]  # a copy: w_c alone, diagonal
         a_mask = np.zeros((self.m, self.n), dtype=bool)
         if full:
             for j in range(1, self.model.njoints):  # M_ij != 0 only when i, j are on one branch
