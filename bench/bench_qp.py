@@ -1,6 +1,7 @@
 """Time the per-step tracking QP by stage on a 46-DOF, 70 kg humanoid with 8 foot contact points.
 
     uv run python bench/bench_qp.py [--steps 2000] [--repeats 3] [--case case1] [--form condensed]
+        [--qp NAME|FILE.toml]
 
 Stages: Pinocchio terms (M, h, J, dJ, point kinematics), QP assembly (contacts, costs, constraint
 blocks), solve (OSQP update in place + warm-started solve, relaxed retries), recovery (forces,
@@ -116,12 +117,14 @@ def sway_reference(model: pin.Model, q0: np.ndarray, t: float) -> tuple[np.ndarr
     return q_r, v_r, a_r
 
 
-def run(steps: int, case: str, form: str, dt: float) -> dict[str, np.ndarray | float]:
-    """One simulated run; per-step stage times [ms] and solver figures."""
+def run(
+    steps: int, case: str, form: str, dt: float, preset: str = "default"
+) -> dict[str, np.ndarray | float]:
+    """One simulated run with the QP preset `preset`; per-step stage times [ms] and solver figures."""
     model, ends, hinges = build_humanoid()
     points = foot_points(model)
     layout = build_layout(points, load_case(case))
-    settings = dataclasses.replace(load_qp_settings(), form=form)
+    settings = dataclasses.replace(load_qp_settings(preset), form=form)
     bounds = JointAccelBounds(hinges, np.full(len(hinges), -300.0), np.full(len(hinges), 300.0))
     qp = TrackingQP(model, layout, settings, ends, bounds)
     q0 = model.referenceConfigurations["standing"]
@@ -174,11 +177,11 @@ def numpy_call_us() -> float:
     return best
 
 
-def report(steps: int, repeats: int, case: str, form: str, dt: float) -> None:
-    runs = [run(steps, case, form, dt) for _ in range(repeats)]
+def report(steps: int, repeats: int, case: str, form: str, dt: float, preset: str = "default") -> None:
+    runs = [run(steps, case, form, dt, preset) for _ in range(repeats)]
     rows, n, m, nnz_p, nnz_a = runs[0]["sizes"]
     print(
-        f"46-DOF humanoid, 8 contact points, {rows} cone rows ({case}), form={form}: "
+        f"46-DOF humanoid, 8 contact points, {rows} cone rows ({case}), form={form}, QP preset {preset}: "
         f"QP n={n} m={m} nnz(P)={nnz_p} nnz(A)={nnz_a}; {steps} steps of {dt * 1e3:.2f} ms, {repeats} runs"
     )
     names = ("pinocchio terms", "QP assembly", "solve (OSQP)", "recovery", "integration")
@@ -209,8 +212,9 @@ def main() -> None:
     parser.add_argument("--form", default="condensed", choices=("condensed", "full"))
     parser.add_argument("--dt", type=float, default=1 / 120)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--qp", default="default", help="QP preset: a name in presets/qp or a .toml file")
     args = parser.parse_args()
-    report(args.steps, args.repeats, args.case, args.form, args.dt)
+    report(args.steps, args.repeats, args.case, args.form, args.dt, args.qp)
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSetting
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
 _EPS = float(np.finfo(float).eps)
+_POLISH_GAIN = 1e4  # see TrackingQP._onto_active_set
 _ONE = np.int32(1)  # geqp3 pivots are 1-based int32: an int32 1 keeps numpy off its slow mixed-type path
 
 QP_SCHEMA = {
@@ -449,8 +450,13 @@ class TrackingQP:
     def _onto_active_set(self, x: np.ndarray, l: np.ndarray, u: np.ndarray, rounds: int = 3) -> np.ndarray:
         """OSQP meets the rows to about eps: move x by the least change that puts it exactly on the
         rows it touches or crosses (equalities, and inequalities within `tol` of a bound), so that
-        the equations of motion, the cones and lambda >= 0 hold to round-off. A cheap exact polish."""
+        the equations of motion, the cones and lambda >= 0 hold to round-off. A cheap exact polish.
+        x is kept as OSQP gave it (its misses are what the QP's margin is for) when a change is more
+        than _POLISH_GAIN times the misses it mends, which comes from nearly dependent rows
+        (measured: at most ~400 on the shared clips, 2.6e7 where it threw a standing body up at
+        28 000 rad/s^2), or when the rounds end missing the rows by more than OSQP did."""
         A, tol, col = self.A, 1e-6, self._bound_col
+        start = x
         near_l, near_u = l + tol, u - tol
         for _ in range(rounds):
             ax = A @ x
@@ -471,7 +477,11 @@ class TrackingQP:
             free[fixed_cols] = False
             a = A.compress(rows, axis=0)
             step[free] = _min_norm_solution(a.compress(free, axis=1), gap[rows] - a @ step)
+            if np.maximum.reduce(np.abs(step)) > _POLISH_GAIN * np.maximum.reduce(worst):
+                return start
             x = x + step
+        else:
+            return x if _miss(A @ x, l, u) <= _miss(A @ start, l, u) else start
         return x
 
     def recover(self, q, v, res: QPResult, relaxed: tuple[str, ...], iterations: int) -> StepResult:
@@ -510,6 +520,11 @@ class TrackingQP:
             eom_residual=residual,
             cone_violation=violation,
         )
+
+
+def _miss(ax: np.ndarray, l: np.ndarray, u: np.ndarray) -> float:
+    """How far the row values ax lie outside [l, u] at most (0 inside)."""
+    return max(float(np.maximum.reduce(l - ax)), float(np.maximum.reduce(ax - u)), 0.0)
 
 
 def _min_norm_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -5,6 +5,8 @@ velocity-cone rows, force bounds, joint acceleration bounds."""
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -13,6 +15,7 @@ import pytest
 from foot_contact_physics.core.cones import friction_pyramid, velocity_cone_normals
 from foot_contact_physics.core.contact_cases import ContactPoint, build_layout, load_case
 from foot_contact_physics.core.integrate import semi_implicit_euler, substep_frame
+from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
 
 DT = 1.0 / 240.0
@@ -361,3 +364,25 @@ def test_the_centroidal_terms_steer_the_momentum_and_keep_the_physics(stand):
         ang.append(_momentum_errors(stand, {**CENTROIDAL, "com_weight": 0.0, "angular_weight": w})[1].mean())
     assert com[0] > com[1] > com[2] and com[2] < 0.5 * com[0], com
     assert ang[0] > ang[1] > ang[2] and ang[2] < 0.5 * ang[0], ang
+
+
+def test_heavy_balance_terms_keep_a_standing_body_standing(tmp_path):
+    """bench/bench_qp.py's 46-DOF humanoid, swaying on both feet, with the centre-of-mass term at
+    weight 30: every step is solved and physical, and the body stays where it stood. (The exact
+    polish once met nearly dependent rows here with a change of 28 000 rad/s^2 for misses of 1e-3,
+    and the body flew off; such a polish is now refused.)"""
+    sys_path = str(Path(__file__).resolve().parents[1] / "bench")
+    if sys_path not in sys.path:
+        sys.path.insert(0, sys_path)
+    from bench_qp import run
+
+    text = (PRESETS_DIR / "qp" / "default.toml").read_text()
+    assert "com_weight = 0.0" in text
+    preset = tmp_path / "qp.toml"
+    preset.write_text(text.replace("com_weight = 0.0", "com_weight = 30.0"))
+    steps = 600
+    r = run(steps, "case1", "condensed", 1 / 120, str(preset))
+    assert r["solved"] == steps and r["relaxed"] == 0
+    assert r["eom"] < 1e-6
+    assert r["viol"] < 0.01  # [m/s^2] cone rows within OSQP's accuracy where the polish is refused
+    assert r["drift"] < 0.01  # [m]
