@@ -11,7 +11,6 @@ chunks of it.
 from __future__ import annotations
 
 import gc
-import sys
 import time
 from pathlib import Path
 
@@ -19,10 +18,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from test_ui_operator import ESC, TIMER, data_state  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_speed import looped  # noqa: E402
+from test_ui_operator import ESC, TIMER, data_state  # noqa: E402
 
 import foot_contact_physics  # noqa: E402
 from foot_contact_physics.addon.action_io import write_action  # noqa: E402

@@ -7,10 +7,6 @@ on the floor. What does not hold yet, and is not asserted: Case 1 turns the foot
 the turn, lifts its loaded foot the same way and turns too (README, "The pivot claim").
 """
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_pivot import measure
 
 

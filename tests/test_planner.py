@@ -1,17 +1,12 @@
 """The balance planner: IPC and LQR (Riccati, stability, preprocessing fit), leg IK, the planned
 reference (planted feet held, the body carried by its stance foot) and whole clips with it on."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
 import pytest
 import scipy.linalg
-from conftest import MOCAP_DIR
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_push import direction, push_frame, pushed, resyncs_after, walk
+from conftest import MOCAP_DIR
 
 from foot_contact_physics.core.footstep_planner import carrying_weights, load_planner_settings
 from foot_contact_physics.core.ipc import (

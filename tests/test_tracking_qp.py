@@ -5,12 +5,11 @@ velocity-cone rows, force bounds, joint acceleration bounds."""
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from bench_qp import run
 
 from foot_contact_physics.core.cones import friction_pyramid, velocity_cone_normals
 from foot_contact_physics.core.contact_cases import ContactPoint, build_layout, load_case
@@ -371,11 +370,6 @@ def test_heavy_balance_terms_keep_a_standing_body_standing(tmp_path):
     weight 30: every step is solved and physical, and the body stays where it stood. (The exact
     polish once met nearly dependent rows here with a change of 28 000 rad/s^2 for misses of 1e-3,
     and the body flew off; such a polish is now refused.)"""
-    sys_path = str(Path(__file__).resolve().parents[1] / "bench")
-    if sys_path not in sys.path:
-        sys.path.insert(0, sys_path)
-    from bench_qp import run
-
     text = (PRESETS_DIR / "qp" / "default.toml").read_text()
     assert "com_weight = 0.0" in text
     preset = tmp_path / "qp.toml"
