@@ -10,8 +10,10 @@ feet; then the artifacts are added on purpose: planted feet slide (`skate`), and
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 from scipy.spatial.transform import Rotation
 
+from .ipc import GRAVITY
 from .motion import Motion, Skeleton, quaternions_from_matrices
 
 # (name, parent, head, tail) in metres, rest pose, armature space; the character faces -y, left is +x.
@@ -110,6 +112,7 @@ class _Gait:
     stance = 0.6  # fraction of a stride a foot is down
     speed = 1.0  # m/s away from the turn
     ankle_height = 0.08  # m, flat foot on the ground
+    pelvis_height = 0.85  # m
     ball_to_ankle = 0.13  # m, horizontal, in the rest pose
 
     def __init__(self, seconds: float, turn_deg: float, turn_seconds: float) -> None:
@@ -121,6 +124,7 @@ class _Gait:
         forward = np.column_stack([np.sin(self.heading(dense)), -np.cos(self.heading(dense))])
         step = np.gradient(dense)[:, None] * self.speed * self.stride_scale(dense)[:, None] * forward
         self._dense, self._path = dense, np.cumsum(step, axis=0)
+        self._body = _pendulum_over(self._path, dense[1] - dense[0], self.pelvis_height / GRAVITY)
 
     @classmethod
     def turn_middle(cls, seconds: float) -> float:
@@ -132,19 +136,29 @@ class _Gait:
         return self.turn * _smoothstep((t - self.turn_mid + self.turn_seconds / 2) / self.turn_seconds)
 
     def stride_scale(self, t: np.ndarray) -> np.ndarray:
-        """1 while walking, near 0 at the turn, where the body nearly stops on its planted foot."""
-        return 1 - 0.9 * np.exp(-(((t - self.turn_mid) / (0.8 * self.turn_seconds)) ** 2))
+        """1 while walking; at a turn of 90 degrees or more near 0, where the body nearly stops on its
+        planted foot (less for a gentler turn, not at all on a straight walk)."""
+        dip = 0.9 * min(1.0, abs(self.turn) / (np.pi / 2))
+        return 1 - dip * np.exp(-(((t - self.turn_mid) / (0.8 * self.turn_seconds)) ** 2))
 
     def phase(self, t: np.ndarray) -> np.ndarray:
         return 2 * np.pi * t / self.stride
 
     def ground_path(self, t: np.ndarray) -> np.ndarray:
         """(F, 2) horizontal pelvis position [m]."""
-        return np.column_stack([np.interp(t, self._dense, self._path[:, i]) for i in range(2)])
+        return self._at(t, self._path)
 
     def pelvis(self, t: np.ndarray) -> np.ndarray:
+        """(F, 3) pelvis position [m]: horizontally where a linear inverted pendulum of the pelvis's
+        height keeps its ZMP on the ground path, so the body leans back as it slows into the turn and
+        forward as it walks off (a body that stops upright over its feet cannot be simulated: the
+        character used to fall at the turn)."""
         bob = 0.015 * np.cos(2 * self.phase(t)) * self.stride_scale(t)
-        return np.column_stack([self.ground_path(t), 0.85 + bob])
+        return np.column_stack([self._at(t, self._body), self.pelvis_height + bob])
+
+    def _at(self, t: np.ndarray, track: np.ndarray) -> np.ndarray:
+        """(F, 2) a dense (D, 2) track at times t [s], linearly interpolated."""
+        return np.column_stack([np.interp(t, self._dense, track[:, i]) for i in range(2)])
 
     def foot(self, t: np.ndarray, sign: float, skate: float, height_error: np.ndarray):
         """Ankle track (F, 3) and foot yaw (F,) of the left (sign +1) or right (-1) foot.
@@ -159,22 +173,30 @@ class _Gait:
         lift_off = (k + self.stance - offset) * self.stride
         landing = (k + 1 - offset) * self.stride
         s = _smoothstep((u - self.stance) / (1 - self.stance))
-        start, end = self._planted_ankle(k, lift_off, sign), self._planted_ankle(k + 1, landing, sign)
-        ankle = np.where(
-            down[:, None], self._planted_ankle(k, t, sign), (1 - s)[:, None] * start + s[:, None] * end
-        )
+        # The planted foot slides along the walking direction, faster the faster the walk; the swing
+        # runs from where the slide left the foot to where the next stance's slide starts it.
+        start = self._planted_ankle(k, lift_off, sign) + self._slide(k, lift_off, sign, skate)
+        end = self._planted_ankle(k + 1, landing, sign) + self._slide(k + 1, landing, sign, skate)
+        planted = self._planted_ankle(k, t, sign) + self._slide(k, t, sign, skate)
+        ankle = np.where(down[:, None], planted, (1 - s)[:, None] * start + s[:, None] * end)
         yaw = np.where(down, self.heading(t), (1 - s) * self.heading(lift_off) + s * self.heading(landing))
-        # The planted foot slides along the walking direction, faster the faster the walk.
-        mid = (k + self.stance / 2 - offset) * self.stride
-        slide = skate * self.speed * self.stride_scale(t) * (t - mid) * down
-        ankle = ankle + slide[:, None] * np.column_stack([np.sin(yaw), -np.cos(yaw)])
         z = self.ankle_height + 0.09 * np.sin(np.pi * s) * ~down + down * height_error
         return np.column_stack([ankle, z]), yaw
 
+    def _stance_middle(self, k: np.ndarray, sign: float) -> np.ndarray:
+        """[s] the middle of the stance of step `k` of the left (sign +1) or right (-1) foot."""
+        return (k + self.stance / 2 - (0.0 if sign > 0 else 0.5)) * self.stride
+
+    def _slide(self, k: np.ndarray, t: np.ndarray, sign: float, skate: float) -> np.ndarray:
+        """(F, 2) [m] how far the mocap's foot of step `k` has slid at time `t` of its stance, along
+        the heading: skate * speed [m/s] about the stance's middle."""
+        amount = skate * self.speed * self.stride_scale(t) * (t - self._stance_middle(k, sign))
+        yaw = self.heading(t)
+        return amount[:, None] * np.column_stack([np.sin(yaw), -np.cos(yaw)])
+
     def _planted_ankle(self, k: np.ndarray, t: np.ndarray, sign: float) -> np.ndarray:
         """(F, 2) ankle of step `k` at time `t`: its ball stays put while the foot yaws with the body."""
-        offset = 0.0 if sign > 0 else 0.5
-        mid = (k + self.stance / 2 - offset) * self.stride
+        mid = self._stance_middle(k, sign)
         ball = self._footstep(mid, sign) - self.ball_to_ankle * _heading_vector(self.heading(mid))
         return ball + self.ball_to_ankle * _heading_vector(self.heading(t))
 
@@ -182,6 +204,18 @@ class _Gait:
         yaw = self.heading(t_mid)
         lateral = np.column_stack([np.cos(yaw), np.sin(yaw)]) * (0.09 * sign)
         return self.ground_path(t_mid) + lateral
+
+
+def _pendulum_over(path: np.ndarray, dt: float, c: float) -> np.ndarray:
+    """(D, 2) [m] the horizontal track x of a linear inverted pendulum (c = height / g [s^2]) whose
+    ZMP x - c x'' follows `path` (D, 2), sampled every `dt` [s]; x = path at both ends. Solved on
+    the samples (central second differences, a banded system): x is the path smoothed ahead and
+    behind over sqrt(c) (0.3 s), as a body must anticipate where it will stand."""
+    n, k = len(path), c / dt**2
+    bands = np.zeros((3, n))
+    bands[0, 2:], bands[1], bands[2, :-2] = -k, 1.0 + 2.0 * k, -k
+    bands[1, [0, -1]] = 1.0  # the ends: the rows of x = path
+    return scipy.linalg.solve_banded((1, 1), bands, path)
 
 
 def _heading_vector(yaw: np.ndarray) -> np.ndarray:

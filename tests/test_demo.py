@@ -9,6 +9,8 @@ import pytest
 from foot_contact_physics.addon.cli import main
 from foot_contact_physics.addon.pose_sampling import world_heads
 from foot_contact_physics.addon.scene_import import load_armature
+from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
+from foot_contact_physics.core.procedural_walk import procedural_walk
 
 pytestmark = pytest.mark.blender_api
 
@@ -29,9 +31,17 @@ def test_demo_writes_source_cleaned_blend_plots_and_report(demo):
 
 
 def test_demo_cleaning_fixes_skate_penetration_and_balance(demo):
+    """The skate the demo injects (its planted feet slide at 0.2 m/s) is removed: against the same
+    walk without it, the cleaned skate keeps under a third of what the source gains (measured
+    3.3 -> 0.8 mm; the rest of the metric is the swinging feet passing low, in both)."""
     _, report = demo
     before, after = report["metrics"]["before"], report["metrics"]["after"]
-    assert after["skate_mm"] < 0.65 * before["skate_mm"]  # 10.5 -> 6.1 mm: feet held, swings 2 cm up
+    plain = Cleaner(procedural_walk(skate=0.0), CleanSettings())
+    plain.advance(plain.reference.n_frames)
+    plain_metrics = plain.result().metrics()
+    injected = before["skate_mm"] - plain_metrics["before"]["skate_mm"]
+    kept = after["skate_mm"] - plain_metrics["after"]["skate_mm"]
+    assert injected > 2.0 and kept < injected / 3
     assert after["zmp_out_pct"] < 0.5 * before["zmp_out_pct"]
     assert after["penetrate_mm"] < 1.0
     assert report["max_eom_residual"] < 1e-6

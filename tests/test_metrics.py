@@ -199,13 +199,24 @@ def test_zmp_is_the_centre_of_pressure_of_the_inverse_dynamics_wrench(clean):
 
 
 def test_skate_grows_with_the_injected_slide(clean):
-    """The planted foot slides at skate * 1 m/s; every low point's slide adds about that per frame."""
+    """The planted foot slides at skate * 1 m/s: the metric grows by that per frame on the planted
+    points' share of the (weighted) low point-frames, linearly in the skate."""
     skates = [motion_metrics(*clean)["skate_mm"]]
     for skate in (0.1, 0.2, 0.4):
         skates.append(motion_metrics(*walk(skate=skate))["skate_mm"])
-    assert np.all(np.diff(skates) > 0)
-    planted = 1000.0 * 0.4 * 1.0 / clean[2]  # mm per frame
-    assert 0.8 * planted < skates[-1] - skates[0] < 1.3 * planted
+    assert np.allclose(
+        np.diff(skates) / np.diff([0.0, 0.1, 0.2, 0.4]), (skates[-1] - skates[0]) / 0.4, rtol=0.05
+    )
+    character, q, fps = clean
+    points = frame_trajectories(character.model, q, foot_points(character)[0])
+    z = points[..., 2] - character.ground_height
+    both_low = (z[1:] < LOW) & (z[:-1] < LOW)
+    weight = np.clip(2.0 - 2.0 ** (np.minimum(z[1:], z[:-1]) / LOW), 0.0, 1.0)
+    still = np.linalg.norm(np.diff(points[..., :2], axis=0), axis=2) < 1e-9  # planted in the clean walk
+    share = (weight * (both_low & still)).sum() / both_low.sum()
+    planted = 1000.0 * 0.4 * 1.0 / fps  # mm per frame at skate 0.4
+    assert share > 0.5
+    assert skates[-1] - skates[0] == pytest.approx(share * planted, rel=0.2)
 
 
 def test_sinking_and_lifting_add_exactly_their_depth(clean):

@@ -1,11 +1,11 @@
 """The paper's pivot claim on the generated turn (bench/bench_pivot.py measures all four cases).
 
-What holds: with Case 1 the planted foot follows the mocap's 81-degree turn without sliding where it
-touches the floor, and with Case 4 (no pivot cones, feet free to slide) the same turn slides, flat
-on the floor. What does not hold yet, and is not asserted: Case 1 turns the foot lifted 5-22 mm
-(inside the band where it may still push) rather than on the floor, and Case 2, which should block
-the turn, lifts its loaded foot the same way and turns too (README, "The pivot claim").
-"""
+What holds: with Case 1 the planted foot follows the mocap's 82-degree turn without sliding where it
+touches the floor or sinking, and with Case 4 (no pivot cones, feet free to slide) the same turn
+slides, on the floor. What does not hold yet, and is not asserted: Case 1 turns the foot with its
+lowest point 5-10 mm up (above the touch tolerance, where its cones are off, inside the band where
+it may still push) rather than on the floor, and Case 2, which should block the turn, lifts its
+loaded foot the same way and turns too (README, "The pivot claim")."""
 
 from bench_pivot import measure
 
@@ -15,10 +15,11 @@ def test_case1_pivots_the_planted_foot_without_sliding():
     assert m["ref_yaw_deg"] > 75.0  # the clip turns the planted foot
     assert m["followed_pct"] >= 80.0
     assert m["toe_slip_mm"] < 5.0 and m["heel_slip_mm"] < 5.0  # no slide while touching
-    assert m["deepest_mm"] < 2.0
+    assert m["deepest_mm"] < 0.5  # measured 0.00
+    assert m["resyncs_in_turn"] == 0  # the clip leans into its stop: the body does not fall there
 
 
 def test_case4_lets_the_same_turn_slide():
     m = measure("case4", "default")
     assert m["followed_pct"] >= 80.0 and m["on_floor_pct"] >= 80.0
-    assert m["heel_slip_mm"] > 50.0 and m["lift_mm"] < 1.0  # flat on the floor, sliding
+    assert m["heel_slip_mm"] > 50.0 and m["lift_mm"] < 5.0  # on the floor (touch tolerance), sliding

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from foot_contact_physics.core.procedural_walk import SOLE, procedural_walk
+from foot_contact_physics.core.procedural_walk import SOLE, _Gait, procedural_walk
 
 
 def foot_track(motion, bone):
@@ -56,3 +56,33 @@ def test_clean_walk_pivots_on_the_ball_of_a_planted_foot():
         hi += 1
     assert np.degrees(abs(yaw[hi] - yaw[lo])) > 85.0
     assert np.ptp(ball[lo : hi + 1], axis=0).max() < 1e-6  # the ball does not slide
+
+
+def test_the_body_leans_back_as_it_slows_into_the_turn_and_forward_as_it_walks_off():
+    """The pelvis moves as a linear inverted pendulum whose ZMP (x - h/g x'') stays on the walk's
+    path (within 3 mm, sampled between the solved points): several centimetres behind the path
+    while the walk slows into the turn, ahead of it as it walks off, on it at a steady pace."""
+    gait = _Gait(6.0, 90.0, 0.5)
+    t = np.linspace(0.5, 5.5, 2001)
+    dt = t[1] - t[0]
+    pelvis, path = gait.pelvis(t)[:, :2], gait.ground_path(t)
+    accel = np.gradient(np.gradient(pelvis, dt, axis=0), dt, axis=0)
+    zmp = pelvis - gait.pelvis_height / 9.81 * accel
+    assert np.linalg.norm(zmp - path, axis=1)[2:-2].max() < 0.003
+    velocity = np.gradient(path, dt, axis=0)
+    along = np.sum((pelvis - path) * velocity, axis=1) / np.linalg.norm(velocity, axis=1)
+    slowing = (t > gait.turn_mid - 0.5) & (t < gait.turn_mid - 0.3)
+    speeding = (t > gait.turn_mid + 0.3) & (t < gait.turn_mid + 0.5)
+    steady = np.abs(t - gait.turn_mid) > 1.8
+    assert along[slowing].max() < -0.03 and along[speeding].min() > 0.03
+    assert np.abs(pelvis - path)[steady].max() < 0.005
+
+
+def test_a_skating_foot_slides_and_does_not_jump():
+    """The injected skate moves a planted foot at skate * speed; the swing starts and ends where the
+    slide has the foot, so no frame moves a low toe by much more than a planted one moves."""
+    motion = procedural_walk(skate=0.4, sink=0.0, turn_deg=0.0)
+    toe = foot_track(motion, "LeftToeBase")
+    low = toe[:, 2] - SOLE < 0.01
+    step = np.linalg.norm(np.diff(toe[:, :2], axis=0), axis=1)[low[1:] & low[:-1]]
+    assert step.max() < 1.3 * 0.4 * 1.0 / motion.fps
