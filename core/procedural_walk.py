@@ -165,7 +165,7 @@ class _Gait:
 
         A planted foot turns with the body about the ball of the foot (a pivot), as people do.
         """
-        offset = 0.0 if sign > 0 else 0.5  # the right foot is half a stride behind
+        offset = _offset(sign)
         cycle = t / self.stride + offset
         k = np.floor(cycle)
         u = cycle - k  # 0..1 within this foot's stride; down while u < stance
@@ -185,7 +185,7 @@ class _Gait:
 
     def _stance_middle(self, k: np.ndarray, sign: float) -> np.ndarray:
         """[s] the middle of the stance of step `k` of the left (sign +1) or right (-1) foot."""
-        return (k + self.stance / 2 - (0.0 if sign > 0 else 0.5)) * self.stride
+        return (k + self.stance / 2 - _offset(sign)) * self.stride
 
     def _slide(self, k: np.ndarray, t: np.ndarray, sign: float, skate: float) -> np.ndarray:
         """(F, 2) [m] how far the mocap's foot of step `k` has slid at time `t` of its stance, along
@@ -204,6 +204,11 @@ class _Gait:
         yaw = self.heading(t_mid)
         lateral = np.column_stack([np.cos(yaw), np.sin(yaw)]) * (0.09 * sign)
         return self.ground_path(t_mid) + lateral
+
+
+def _offset(sign: float) -> float:
+    """[strides] the right foot (sign -1) is half a stride behind the left (+1)."""
+    return 0.0 if sign > 0 else 0.5
 
 
 def _pendulum_over(path: np.ndarray, dt: float, c: float) -> np.ndarray:
