@@ -9,7 +9,9 @@ root, forward (along the walking direction) or sideways (to the left), and runs 
 seconds. The character survives when no frame in that window is re-synced (fall or failed step)
 that the same clean without the push does not re-sync too. For the planner on and off, impulses
 from 10 to 150 N s in steps of 10 are tried; the table gives the largest impulse below which every
-one was survived, and whether 40 N s (the issue's test, for 70 kg) is.
+one was survived, and whether 40 N s (the issue's test, for 70 kg) is. The last column counts the
+re-syncs up to the clip's end instead (a fall seen after the window, or a drift still going when the
+clip ends, is a push not recovered from), trying impulses upwards until the first one that fails.
 """
 
 from __future__ import annotations
@@ -50,9 +52,15 @@ def pushed(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray)
     return cleaner
 
 
-def resyncs_after(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> set[int]:
-    """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame`."""
-    return {f for f in pushed(motion, planner, frame, impulse).simulation.result.resynced if f >= frame}
+def resyncs_after(
+    motion: Motion, planner: str | None, frame: int, impulse: np.ndarray, to_end: bool = False
+) -> set[int]:
+    """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame` (with
+    `to_end`, up to the clip's end: a fall seen later, or a drift still going at the end, counts)."""
+    cleaner = pushed(motion, planner, frame, impulse)
+    while to_end and not cleaner.done:
+        cleaner.advance(50)
+    return {f for f in cleaner.simulation.result.resynced if f >= frame}
 
 
 def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
@@ -67,16 +75,27 @@ def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
 IMPULSES = np.arange(10.0, 151.0, 10.0)  # [N s]
 
 
-def largest(args: tuple) -> tuple[str, bool, float, bool]:
+def largest(args: tuple) -> tuple[str, bool, float, bool, float]:
+    """(direction, planner on, largest impulse below which all were survived in the window,
+    whether 40 N s was, the same largest impulse counting re-syncs up to the clip's end)."""
     clip, planner, frame, sideways = args
     motion = walk(clip)
     unit = direction(motion, frame, sideways)
     baseline = resyncs_after(motion, planner, frame, 0 * unit)
     survived = [resyncs_after(motion, planner, frame, j * unit) <= baseline for j in IMPULSES]
-    failed = [j for j, ok in zip(IMPULSES, survived, strict=True) if not ok]
-    below = (min(failed) - 10.0) if failed else float(IMPULSES[-1])
     at_40 = bool(survived[int(np.flatnonzero(IMPULSES == 40.0)[0])])
-    return ("sideways" if sideways else "forward", planner is not None, below, at_40)
+    to_end, whole = 0.0, resyncs_after(motion, planner, frame, 0 * unit, to_end=True)
+    for j in IMPULSES:  # in increasing order, up to the first that is not survived
+        if not resyncs_after(motion, planner, frame, j * unit, to_end=True) <= whole:
+            break
+        to_end = float(j)
+    return ("sideways" if sideways else "forward", planner is not None, _below(survived), at_40, to_end)
+
+
+def _below(survived: list[bool]) -> float:
+    """The largest impulse [N s] below which every one of IMPULSES was survived."""
+    failed = [j for j, ok in zip(IMPULSES, survived, strict=True) if not ok]
+    return (min(failed) - 10.0) if failed else float(IMPULSES[-1])
 
 
 def push_frame(motion: Motion) -> int:
@@ -101,10 +120,14 @@ def main() -> None:
     machine = f"{platform.node()}, {platform.processor() or platform.machine()}"
     print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}; {machine}")
     print()
-    print("| direction | planner | every impulse up to [N s] survived | survives 40 N s |")
-    print("|---|---|---:|---|")
-    for side, planner, value, ok in rows:
-        print(f"| {side} | {'on' if planner else 'off'} | {value:.0f} | {'yes' if ok else 'no'} |")
+    print(
+        "| direction | planner | every impulse up to [N s] survived (1 s) | survives 40 N s (1 s) "
+        "| ... survived to the clip's end [N s] |"
+    )
+    print("|---|---|---:|---|---:|")
+    for side, planner, value, ok, to_end in rows:
+        survives = "yes" if ok else "no"
+        print(f"| {side} | {'on' if planner else 'off'} | {value:.0f} | {survives} | {to_end:.0f} |")
 
 
 if __name__ == "__main__":

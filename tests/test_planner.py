@@ -216,7 +216,8 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     """30 N s to the left (70 kg: 0.43 m/s) as the left foot lifts (bench/bench_push.py's test):
     with the planner the left foot lands further left and no fall is added within a second; pure
     tracking falls. (At the issue's 40 N s the body drifts more than the fall distance, 35 cm, from
-    the mocap's path within the second while it steps: README, "Balance".)"""
+    the mocap's path within the second while it steps; run on to the clip's end, pushes from 20 N s
+    sideways end in a re-sync: README, "Balance".)"""
     motion = walk(None)
     frame = push_frame(motion)
     left = direction(motion, frame, sideways=True)
@@ -228,6 +229,17 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     assert shift @ left[:2] > 0.05  # the step moved more than 5 cm the way of the push
     pure = resyncs_after(motion, None, frame, 30.0 * left)
     assert not pure <= resyncs_after(motion, None, frame, 0.0 * left)  # pure tracking falls
+
+
+def test_a_forward_push_is_recovered_from_to_the_clips_end():
+    """40 N s forward as the left foot lifts: the walk goes on to the clip's end (2.4 s more)
+    without a re-sync that the unpushed walk does not have, with the planner and without it."""
+    motion = walk(None)
+    frame = push_frame(motion)
+    forward = direction(motion, frame, sideways=False)
+    for planner in ("default", None):
+        unpushed = resyncs_after(motion, planner, frame, 0.0 * forward, to_end=True)
+        assert resyncs_after(motion, planner, frame, 40.0 * forward, to_end=True) <= unpushed
 
 
 def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
