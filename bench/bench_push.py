@@ -57,10 +57,21 @@ def resyncs_after(
 ) -> set[int]:
     """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame` (with
     `to_end`, up to the clip's end: a fall seen later, or a drift still going at the end, counts)."""
+    return _resynced_in_window_and_to_end(motion, planner, frame, impulse, to_end)[1 if to_end else 0]
+
+
+def _resynced_in_window_and_to_end(
+    motion: Motion, planner: str | None, frame: int, impulse: np.ndarray, to_end: bool
+) -> tuple[set[int], set[int] | None]:
+    """One clean pushed at `frame`: the frames re-synced from it in the window, and (with `to_end`,
+    the same clean run on) up to the clip's end."""
     cleaner = pushed(motion, planner, frame, impulse)
-    while to_end and not cleaner.done:
+    window = {f for f in cleaner.simulation.result.resynced if f >= frame}
+    if not to_end:
+        return window, None
+    while not cleaner.done:
         cleaner.advance(50)
-    return {f for f in cleaner.simulation.result.resynced if f >= frame}
+    return window, {f for f in cleaner.simulation.result.resynced if f >= frame}
 
 
 def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
@@ -81,14 +92,14 @@ def largest(args: tuple) -> tuple[str, bool, float, bool, float]:
     clip, planner, frame, sideways = args
     motion = walk(clip)
     unit = direction(motion, frame, sideways)
-    baseline = resyncs_after(motion, planner, frame, 0 * unit)
-    survived = [resyncs_after(motion, planner, frame, j * unit) <= baseline for j in IMPULSES]
+    baseline, whole = _resynced_in_window_and_to_end(motion, planner, frame, 0 * unit, True)
+    survived, to_end, counting = [], 0.0, True
+    for j in IMPULSES:  # in increasing order: to the end only up to the first that is not survived
+        window, rest = _resynced_in_window_and_to_end(motion, planner, frame, j * unit, counting)
+        survived.append(window <= baseline)
+        counting = counting and rest <= whole
+        to_end = float(j) if counting else to_end
     at_40 = bool(survived[int(np.flatnonzero(IMPULSES == 40.0)[0])])
-    to_end, whole = 0.0, resyncs_after(motion, planner, frame, 0 * unit, to_end=True)
-    for j in IMPULSES:  # in increasing order, up to the first that is not survived
-        if not resyncs_after(motion, planner, frame, j * unit, to_end=True) <= whole:
-            break
-        to_end = float(j)
     return ("sideways" if sideways else "forward", planner is not None, _below(survived), at_40, to_end)
 
 
