@@ -48,6 +48,7 @@ QP_SCHEMA = {
         "kd": Field(float, low=0.0),
         "ground_feet": Field(bool),
         "ground_weight": Field(float, low=0.0),
+        "lift_weight": Field(float, low=0.0),
     },
     "forces": {
         "weight": Field(float, low=0.0),
@@ -94,6 +95,7 @@ class QPSettings:
     ee_kd: float  # [1/s]
     ground_feet: bool  # a foot that is down aims its lowest down point at the ground, not at the reference
     ground_weight: float  # weight of that height row (instead of the foot's own weight)
+    lift_weight: float  # weight of a swinging foot's height row while it is below its target (0: its own)
     force_weight: float  # w_c [1/N^2]
     force_scale: float
     torque_scale: float
@@ -118,6 +120,7 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
         ee_kd=ee["kd"],
         ground_feet=ee["ground_feet"],
         ground_weight=ee["ground_weight"],
+        lift_weight=ee["lift_weight"],
         force_weight=fo["weight"],
         force_scale=fo["scale"],
         torque_scale=fo["torque_scale"],
@@ -192,6 +195,7 @@ class TrackingQP:
             for i, foot in feet.items()
         ]
         self._ground_sqrt_w = np.sqrt(settings.ground_weight)
+        self._lift_sqrt_w = np.sqrt(settings.lift_weight)
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
@@ -383,7 +387,9 @@ class TrackingQP:
         Per end effector 6 rows, world-aligned at the frame: linear then angular. The error of the
         orientation is log3(R_ref R^T), in the world frame [rad]. With `ground_feet`, a foot with
         points down aims its height so that its lowest down point is on the ground (at rest there):
-        mocap feet float and sink, and a foot that hovers cannot push.
+        mocap feet float and sink, and a foot that hovers cannot push. With `lift_weight`, a foot with
+        no point down that is lower than its target rises to it at that weight (a swinging foot that
+        the body drags low scuffs the floor), and comes down at its own (a soft landing).
         """
         m, d, dr, s = self.model, self.data, self.data_ref, self.settings
         if not self._ee_frames:
@@ -403,24 +409,29 @@ class TrackingQP:
         np.concatenate(errors, out=err)
         np.concatenate(velocities + accelerations, out=self._ee_ref)
         sw = self._ee_sqrt_w.copy()
-        if s.ground_feet:
-            self._ground_feet(active, err, vel_ref, acc_ref, sw)
+        if s.ground_feet or s.lift_weight > 0:
+            self._foot_height_rows(active, err, vel_ref, acc_ref, sw)
         jv, n = self._ee_jac @ v, len(err)
         vel, drift = jv[:n], jv[n:]  # J_k v, dJ_k v
         a_des = acc_ref + s.ee_kp * err + s.ee_kd * (vel_ref - vel)
         return self._ee_rows * sw[:, None], sw * (a_des - drift)
 
-    def _ground_feet(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
-        """A foot end effector with force points down aims its height row (weight `ground_weight`)
-        so that its lowest down point is on the ground, at rest."""
+    def _foot_height_rows(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
+        """The height rows of the foot end effectors: with `ground_feet`, a foot with force points
+        down aims its lowest down point at the ground, at rest (weight `ground_weight`); a foot with
+        none down that is below its target (err > 0) weighs `lift_weight` (when above 0)."""
+        s = self.settings
         height, down = self.kin.motion[:, 2].tolist(), active.tolist()
         for i, pairs in self._ee_feet:
+            z = 6 * i + 2
             heights = [height[p] for p, source in pairs if down[source]]
             if heights:
-                z = 6 * i + 2
-                err[z] = self.contacts.ground - min(heights)
-                vel_ref[z] = acc_ref[z] = 0.0
-                sqrt_w[z] = self._ground_sqrt_w
+                if s.ground_feet:
+                    err[z] = self.contacts.ground - min(heights)
+                    vel_ref[z] = acc_ref[z] = 0.0
+                    sqrt_w[z] = self._ground_sqrt_w
+            elif s.lift_weight > 0 and err[z] > 0:
+                sqrt_w[z] = self._lift_sqrt_w
 
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
         """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure. The

@@ -242,13 +242,13 @@ def test_a_forward_push_is_recovered_from_to_the_clips_end():
         assert resyncs_after(motion, planner, frame, 40.0 * forward, to_end=True) <= unpushed
 
 
-def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
-    """60 N s forward a quarter of a stride after the left foot lifts (as the right foot stands):
-    the right foot's next stride is planned more than `trigger` of the mocap's step longer, so its
-    touchdown moves later, in the planner's schedule and the simulation's, its swing warped onto the
-    longer duration; a reset before it undoes the move. (It changes none of the shared clips.)"""
+def test_a_much_shorter_stride_lands_earlier_at_the_mocap_swing_speed():
+    """60 N s forward 4 frames after the left foot lifts: the sped-up body plans the left foot's next
+    stride more than `trigger` of the mocap's step shorter, so its touchdown moves earlier, in the
+    planner's schedule and the simulation's, its swing warped onto the shorter duration; a reset
+    before it undoes the move. (It changes none of the shared clips.)"""
     motion = walk(None)
-    frame = push_frame(motion) + round(motion.fps / 4)
+    frame = push_frame(motion) + 4
     cleaner = pushed(motion, "default", frame, 60.0 * direction(motion, frame, sideways=False))
     sim, planner = cleaner.simulation, cleaner.simulation.planner
     while not cleaner.done:
@@ -256,18 +256,18 @@ def test_a_much_longer_stride_lands_later_at_the_mocap_swing_speed():
     moved = planner.record.retimed[0]
     listed = cleaner.result().report(metrics=False)["retimed_steps"][0]  # what the user is told
     touchdown = moved.touchdown + motion.frame_start
-    assert listed == {"touchdown": touchdown, "side": "right", "frames": moved.frames}
-    assert moved.side == "right" and moved.frames > 0
+    assert listed == {"touchdown": touchdown, "side": "left", "frames": moved.frames}
+    assert moved.side == "left" and moved.frames < 0
     new = moved.touchdown + moved.frames
-    down = planner.foot_down["right"]
-    assert not down[moved.touchdown : new].any() and down[new]
-    columns = [k for k, p in enumerate(sim.layout.points) if p.foot == "right"]
+    down = planner.foot_down["left"]
+    assert down[new : moved.touchdown + 1].all() and not down[new - 1]
+    columns = [k for k, p in enumerate(sim.layout.points) if p.foot == "left"]
     assert np.array_equal(sim.active[:, columns].any(axis=1), down)
-    clock = planner._clock["right"][moved.lift : new + 1]
+    clock = planner._clock["left"][moved.lift : new + 1]
     assert clock[0] == moved.lift and clock[-1] == moved.touchdown and np.all(np.diff(clock) > 0)
     planner.reset(moved.lift)
-    assert planner.record.retimed == [] and planner.foot_down["right"][moved.touchdown]
-    assert sim.active[moved.touchdown, columns].any()
+    assert planner.record.retimed == [] and not planner.foot_down["left"][new]
+    assert not sim.active[new, columns].any()
 
 
 def test_a_straight_stance_leg_is_planned_without_swinging():

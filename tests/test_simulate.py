@@ -5,6 +5,7 @@ from collections import Counter
 import numpy as np
 import pinocchio as pin
 import pytest
+from bench_push import direction, push_frame, pushed, walk
 from conftest import MOCAP_DIR
 
 from foot_contact_physics.addon.action_io import read_motion
@@ -233,10 +234,13 @@ def test_the_result_blends_into_each_resync_on_the_manifold():
 
 
 def test_a_resync_does_not_jump_in_the_result():
-    """The generated walk falls at its turn and is re-synced: the stored simulation jumps onto the
-    mocap there, the result's motion runs into it over `resync_blend`."""
-    cleaner = Cleaner(procedural_walk(seconds=4.0), CleanSettings())
-    cleaner.advance(cleaner.reference.n_frames)
+    """The straight generated walk pushed 60 N s sideways falls and is re-synced: the stored
+    simulation jumps onto the mocap there, the result's motion runs into it over `resync_blend`."""
+    motion = walk(None)
+    frame = push_frame(motion)
+    cleaner = pushed(motion, "default", frame, 60.0 * direction(motion, frame, sideways=True))
+    while not cleaner.done:
+        cleaner.advance(50)
     result, raw = cleaner.result(), cleaner.simulation.result.q
     assert result.simulation.resynced  # the test needs a re-sync
     for r in result.simulation.resynced:

@@ -380,3 +380,44 @@ def test_heavy_balance_terms_keep_a_standing_body_standing(tmp_path):
     assert r["eom"] < 1e-6
     assert r["viol"] < 0.01  # [m/s^2] cone rows within OSQP's accuracy where the polish is refused
     assert r["drift"] < 0.01  # [m]
+
+
+def _right_foot_height_accel(stand: Stand, lift_weight: float, q: np.ndarray, q_ref: np.ndarray) -> tuple:
+    """One step with the right foot off the schedule, at rest: the right ankle's world vertical
+    acceleration [m/s^2] the QP gives, and the one its end-effector row asks (kp times the error)."""
+    m, nv = stand.model, stand.model.nv
+    qp = stand.qp(lift_weight=lift_weight)
+    active = np.array([p.foot == "left" for p in stand.points])
+    zero = np.zeros(nv)
+    qp.reset(q, zero, active)
+    out = qp.step(q, zero, q_ref, zero, zero, active, DT)
+    d, frame = m.createData(), stand.end_effectors["right_foot"]
+    pin.forwardKinematics(m, d, q, zero, out.qdd)
+    got = pin.getFrameClassicalAcceleration(m, d, frame, pin.LOCAL_WORLD_ALIGNED).linear[2]
+    dr = m.createData()
+    pin.framesForwardKinematics(m, d, q)
+    pin.framesForwardKinematics(m, dr, q_ref)
+    wanted = load_qp_settings().ee_kp * (dr.oMf[frame].translation[2] - d.oMf[frame].translation[2])
+    return got, wanted, out
+
+
+def test_a_swinging_foot_below_its_target_rises_at_the_lift_weight(stand):
+    """A swinging foot lower than its target (a body that sinks drags it over the floor) follows its
+    height row at `lift_weight` (100 by default) instead of its own weight: its upward acceleration
+    comes much nearer the row's. Above its target the row keeps the foot's own weight (it comes
+    down softly): the step is the same at any lift weight. Every step stays physical."""
+    assert load_qp_settings().lift_weight == 100.0
+    m = stand.model
+    bent = stand.q0.copy()
+    knee = m.idx_qs[m.getJointId(KNEES[0])]  # the right knee
+    bent[knee] += 0.5  # the right foot 5-10 cm up and back
+    (own, wanted, _), (lifted, same, out) = (
+        _right_foot_height_accel(stand, w, stand.q0, bent) for w in (0.0, 100.0)
+    )
+    assert wanted == same and wanted > 1.0  # the target is above the foot
+    assert abs(lifted - wanted) < 0.5 * abs(own - wanted), (own, lifted, wanted)
+    assert out.solved and out.eom_residual < 1e-6
+    (down_own, _, a), (down_lifted, _, b) = (
+        _right_foot_height_accel(stand, w, bent, stand.q0) for w in (0.0, 100.0)
+    )
+    assert down_own == down_lifted and np.array_equal(a.qdd, b.qdd)
