@@ -216,7 +216,7 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     """30 N s to the left (70 kg: 0.43 m/s) as the left foot lifts (bench/bench_push.py's test):
     with the planner the left foot lands further left and no fall is added within a second; pure
     tracking falls. (At the issue's 40 N s the body drifts more than the fall distance, 35 cm, from
-    the mocap's path within the second while it steps; run on to the clip's end, pushes from 20 N s
+    the mocap's path within the second while it steps; run on to the clip's end, pushes from 10 N s
     sideways end in a re-sync: README, "Balance".)"""
     motion = walk(None)
     frame = push_frame(motion)
