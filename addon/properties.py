@@ -170,9 +170,9 @@ class FootContactSettings(bpy.types.PropertyGroup):
     simulation_preset: StringProperty(
         name="Simulation Preset",
         description="The simulation's preset (step rate aside, which is set above): a name in "
-        "presets/simulation, or a .toml file of the same keys, whose `qp` names the solver preset "
-        "likewise (a file relative to the preset's folder; e.g. one with the balance terms on); "
-        "empty: default",
+        "presets/simulation (default; balance: the QP's balance terms on), or a .toml file of the "
+        'same keys, or of only those that differ under based_on = "default", whose `qp` names the '
+        "solver preset likewise (a file relative to the preset's folder); empty: default",
         default="default",
     )
     use_planner: BoolProperty(

@@ -1,6 +1,6 @@
 """Push recovery: the largest horizontal impulse at the pelvis a walking character survives.
 
-    uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N] [--jobs N]
+    uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N] [--jobs N] [--simulation NAME]
 
 A walk (the project's own procedural walk without its turn, or a BVH given with --clip) is cleaned
 with Case 1; at frame N (default: the left foot's first lift-off after one second, so a push to
@@ -41,10 +41,12 @@ def walk(clip: str | None) -> Motion:
 WINDOW = 1.0  # [s] after the push: the recovering steps
 
 
-def pushed(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray) -> Cleaner:
-    """The clean simulated to `frame`, pushed by `impulse` [N s, world] there, and run the window on
-    (`advance` it further to the end for its result)."""
-    cleaner = Cleaner(motion, CleanSettings(planner=planner))
+def pushed(
+    motion: Motion, planner: str | None, frame: int, impulse: np.ndarray, simulation: str = "default"
+) -> Cleaner:
+    """The clean (simulation preset `simulation`) simulated to `frame`, pushed by `impulse` [N s,
+    world] there, and run the window on (`advance` it further to the end for its result)."""
+    cleaner = Cleaner(motion, CleanSettings(planner=planner, simulation=simulation))
     cleaner.advance(frame)
     if np.any(impulse):
         cleaner.simulation.push(impulse)
@@ -53,19 +55,31 @@ def pushed(motion: Motion, planner: str | None, frame: int, impulse: np.ndarray)
 
 
 def resyncs_after(
-    motion: Motion, planner: str | None, frame: int, impulse: np.ndarray, to_end: bool = False
+    motion: Motion,
+    planner: str | None,
+    frame: int,
+    impulse: np.ndarray,
+    to_end: bool = False,
+    simulation: str = "default",
 ) -> set[int]:
     """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame` (with
     `to_end`, up to the clip's end: a fall seen later, or a drift still going at the end, counts)."""
-    return _resynced_in_window_and_to_end(motion, planner, frame, impulse, to_end)[1 if to_end else 0]
+    return _resynced_in_window_and_to_end(motion, planner, frame, impulse, to_end, simulation)[
+        1 if to_end else 0
+    ]
 
 
 def _resynced_in_window_and_to_end(
-    motion: Motion, planner: str | None, frame: int, impulse: np.ndarray, to_end: bool
+    motion: Motion,
+    planner: str | None,
+    frame: int,
+    impulse: np.ndarray,
+    to_end: bool,
+    simulation: str = "default",
 ) -> tuple[set[int], set[int] | None]:
     """One clean pushed at `frame`: the frames re-synced from it in the window, and (with `to_end`,
     the same clean run on) up to the clip's end."""
-    cleaner = pushed(motion, planner, frame, impulse)
+    cleaner = pushed(motion, planner, frame, impulse, simulation)
     window = {f for f in cleaner.simulation.result.resynced if f >= frame}
     if not to_end:
         return window, None
@@ -89,13 +103,13 @@ IMPULSES = np.arange(10.0, 151.0, 10.0)  # [N s]
 def largest(args: tuple) -> tuple[str, bool, float, bool, float]:
     """(direction, planner on, largest impulse below which all were survived in the window,
     whether 40 N s was, the same largest impulse counting re-syncs up to the clip's end)."""
-    clip, planner, frame, sideways = args
+    clip, planner, frame, sideways, simulation = args
     motion = walk(clip)
     unit = direction(motion, frame, sideways)
-    baseline, whole = _resynced_in_window_and_to_end(motion, planner, frame, 0 * unit, True)
+    baseline, whole = _resynced_in_window_and_to_end(motion, planner, frame, 0 * unit, True, simulation)
     survived, to_end, counting = [], 0.0, True
     for j in IMPULSES:  # in increasing order: to the end only up to the first that is not survived
-        window, rest = _resynced_in_window_and_to_end(motion, planner, frame, j * unit, counting)
+        window, rest = _resynced_in_window_and_to_end(motion, planner, frame, j * unit, counting, simulation)
         survived.append(window <= baseline)
         counting = counting and rest <= whole
         to_end = float(j) if counting else to_end
@@ -123,13 +137,14 @@ def main() -> None:
     parser.add_argument("--clip")
     parser.add_argument("--frame", type=int)
     parser.add_argument("--jobs", type=int, default=os.cpu_count())
+    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. balance)")
     a = parser.parse_args()
     frame = a.frame if a.frame is not None else push_frame(walk(a.clip))
-    runs = [(a.clip, p, frame, side) for p in ("default", None) for side in (False, True)]
+    runs = [(a.clip, p, frame, side, a.simulation) for p in ("default", None) for side in (False, True)]
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = list(pool.map(largest, runs))
     machine = f"{platform.node()}, {platform.processor() or platform.machine()}"
-    print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}; {machine}")
+    print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}, simulation {a.simulation}; {machine}")
     print()
     print(
         "| direction | planner | every impulse up to [N s] survived (1 s) | survives 40 N s (1 s) "

@@ -38,7 +38,7 @@ from scipy.spatial.transform import Rotation
 from .anthropometry import Anthropometry, load_anthropometry, segment_inertia
 from .foot_plate import FootPlate, PlateGrid, attach_plate, plate_grid
 from .motion import Motion, Skeleton, quaternion_matrices
-from .presets import PRESETS_DIR, Field, check_preset, load_preset
+from .presets import PRESETS_DIR, Field, check_preset, load_preset, merged
 from .rig import RigError, RigMap
 
 DEFAULT_PRESET = PRESETS_DIR / "character" / "default.toml"
@@ -174,8 +174,8 @@ class Character:
 
 def character_settings(settings: dict | None = None, path: str | Path = DEFAULT_PRESET) -> dict[str, Any]:
     """The preset at `path` with `settings` (same layout, any subset of keys) laid over it, checked."""
-    base = load_preset(path, SCHEMA)
-    return check_preset(_merged(base, settings or {}), SCHEMA, "character settings")
+    base = load_preset(path, SCHEMA, "character")
+    return check_preset(merged(base, settings or {}), SCHEMA, "character settings")
 
 
 def build_character(
@@ -786,17 +786,6 @@ def _project_rotations(m: np.ndarray) -> np.ndarray:
 def _mean_rotation(rotations: np.ndarray) -> np.ndarray:
     """Chordal L2 mean of rotations (F, 3, 3): the rotation nearest to their average."""
     return _project_rotations(rotations.mean(axis=0))
-
-
-def _merged(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = (
-            _merged(base[key], value)
-            if isinstance(value, dict) and isinstance(base.get(key), dict)
-            else value
-        )
-    return out
 
 
 def _index(segments: list[Segment], name: str) -> int:

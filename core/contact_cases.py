@@ -98,7 +98,7 @@ class ContactCase:
 def load_case(name_or_path: str | Path = "case1") -> ContactCase:
     """Load presets/cases/<name>.toml (or a path to a TOML file) and check it against the schema."""
     path = preset_path("cases", name_or_path)
-    d = load_preset(path, CASE_SCHEMA)
+    d = load_preset(path, CASE_SCHEMA, "cases")
     fr, pv, bd, pt, lb = (
         d[k] for k in ("friction", "pivot_cones", "boundary_cones", "point_cones", "lower_bound")
     )

@@ -42,7 +42,7 @@ class ScheduleThresholds:
 def load_thresholds(name_or_path: str | Path = "default") -> ScheduleThresholds:
     """Load presets/contacts/<name>.toml (or a TOML path); the "off" thresholds must be looser."""
     path = preset_path("contacts", name_or_path)
-    d = load_preset(path, SCHEDULE_SCHEMA)
+    d = load_preset(path, SCHEDULE_SCHEMA, "contacts")
     h, s, span = d["height"], d["speed"], d["span"]
     if h["off"] < h["on"] or s["off"] < s["on"]:
         raise PresetError(f"{path}: 'off' thresholds must be at least the 'on' ones (hysteresis)")

@@ -75,7 +75,7 @@ PLANNER_SCHEMA = {
 
 def load_planner_settings(name_or_path: str | Path = "default") -> dict:
     """presets/planner/<name>.toml (or a TOML path), checked."""
-    return load_preset(preset_path("planner", name_or_path), PLANNER_SCHEMA)
+    return load_preset(preset_path("planner", name_or_path), PLANNER_SCHEMA, "planner")
 
 
 @dataclass

@@ -93,7 +93,7 @@ SCHEMA: dict[str, Any] = {
 
 def metric_settings(path: str | Path = METRICS_PRESET) -> dict[str, Any]:
     """The checked metric thresholds of the preset at `path`."""
-    return load_preset(path, SCHEMA)
+    return load_preset(path, SCHEMA, "metrics")
 
 
 # -- foot contact, on plain arrays -----------------------------------------------------------------

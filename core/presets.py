@@ -2,6 +2,11 @@
 
 A schema is a dict from key to a `Field` (a typed value with optional bounds and choices) or to a
 nested schema dict (a TOML table). Keys the schema does not name are errors, so a typo is caught.
+
+A preset may hold only what differs from another: a top-level `based_on = "name"` (a preset of
+the same kind: the file `name.toml` beside it, else the shipped one) or `based_on = "file.toml"`
+(relative to its folder) lays its keys over that preset's, tables merged key by key, before the
+check. Bases may be based on others in turn, but not in a loop.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 PRESETS_DIR = Path(__file__).resolve().parent.parent / "presets"
+BASED_ON = "based_on"  # top-level key: the preset this one differs from
 
 
 class PresetError(ValueError):
@@ -43,19 +49,64 @@ def preset_path(kind: str, name_or_path: str | Path) -> Path:
     return path if path.suffix == ".toml" else PRESETS_DIR / kind / f"{name_or_path}.toml"
 
 
-def load_preset(path: str | Path, schema: dict[str, Any]) -> dict[str, Any]:
-    """Read a TOML file and check it against `schema`; returns the values with defaults filled in."""
+def load_preset(path: str | Path, schema: dict[str, Any], kind: str | None = None) -> dict[str, Any]:
+    """Read a TOML file (over its `based_on` preset, if it names one) and check it against
+    `schema`; returns the values with defaults filled in. `kind` (e.g. "qp") is the shipped folder
+    a base's name is also looked up in."""
     path = Path(path)
+    return check_preset(_layered(path, kind, ()), schema, str(path))
+
+
+def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`over` laid over `base`: nested tables merged key by key, any other value replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        nested = isinstance(value, dict) and isinstance(base.get(key), dict)
+        out[key] = merged(base[key], value) if nested else value
+    return out
+
+
+def _layered(path: Path, kind: str | None, seen: tuple[Path, ...]) -> dict[str, Any]:
+    """The table of the file at `path` laid over its `based_on` chain (unchecked)."""
+    data = _read(path)
+    base = data.pop(BASED_ON, None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base.strip():
+        raise PresetError(f"{path}: '{BASED_ON}' must be a preset name or a .toml file, got {base!r}")
+    base_path = _base_path(path, base, kind)
+    seen = (*seen, path.resolve())
+    if base_path.resolve() in seen:
+        raise PresetError(f"{path}: '{BASED_ON}' = {base!r} leads back to {base_path}: a loop of presets")
+    return merged(_layered(base_path, kind, seen), data)
+
+
+def _base_path(path: Path, base: str, kind: str | None) -> Path:
+    """The file a `based_on` value names: a .toml path (relative to `path`'s folder), or a name
+    beside `path`, else in the shipped presets of `kind`."""
+    if base.endswith(".toml"):
+        candidates = [Path(base) if Path(base).is_absolute() else path.parent / base]
+    else:
+        candidates = [path.parent / f"{base}.toml"] + ([PRESETS_DIR / kind / f"{base}.toml"] if kind else [])
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        raise PresetError(
+            f"{path}: '{BASED_ON}' = {base!r}: no such preset ({' or '.join(str(c) for c in candidates)})"
+        )
+    return found
+
+
+def _read(path: Path) -> dict[str, Any]:
+    """The TOML table of the file at `path`; PresetError naming the file when it cannot be read."""
     try:
         text = path.read_text(encoding="utf-8")
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except FileNotFoundError:
         raise PresetError(f"{path}: preset file not found") from None
     except (OSError, UnicodeDecodeError) as err:
         raise PresetError(f"{path}: cannot read the preset ({err})") from None
     except tomllib.TOMLDecodeError as err:
         raise PresetError(f"{path}: not valid TOML ({err}{_quoted_line(text, str(err))})") from None
-    return check_preset(data, schema, str(path))
 
 
 def _quoted_line(text: str, error: str) -> str:

@@ -143,7 +143,7 @@ def load_rig_map(name_or_path: str) -> dict[str, str]:
         if not path.is_file():
             known = ", ".join(rig_preset_names())
             raise PresetError(f"no rig preset '{name_or_path}' in {RIGS_DIR} (available: {known})")
-    bones = load_preset(path, RIG_MAP_SCHEMA)["bones"]
+    bones = load_preset(path, RIG_MAP_SCHEMA, "rigs")["bones"]
     return {key: name for key, name in bones.items() if name is not None}
 
 

@@ -63,7 +63,7 @@ def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
     """presets/simulation/<name>.toml (or a TOML path), checked. A `qp` that names a .toml file by a
     relative path is taken relative to this preset's folder (returned as a full path)."""
     path = preset_path("simulation", name_or_path)
-    settings = load_preset(path, SIMULATION_SCHEMA)
+    settings = load_preset(path, SIMULATION_SCHEMA, "simulation")
     qp = Path(settings["qp"])
     if qp.suffix == ".toml" and not qp.is_absolute():
         settings["qp"] = str(path.resolve().parent / qp)

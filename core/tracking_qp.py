@@ -108,7 +108,7 @@ class QPSettings:
 def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
     """Load presets/qp/<name>.toml (or a TOML path) and check it against the schema."""
     path = preset_path("qp", name_or_path)
-    d = load_preset(path, QP_SCHEMA)
+    d = load_preset(path, QP_SCHEMA, "qp")
     tr, ee, fo = d["tracking"], d["end_effectors"], d["forces"]
     return QPSettings(
         form=d["form"],

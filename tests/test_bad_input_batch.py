@@ -345,6 +345,21 @@ def test_a_simulation_preset_from_the_command_line_reaches_the_workers(corpus, t
     assert substeps_per_frame(load_simulation_settings()["step_rate"], fps) == 5  # the default's
 
 
+def test_the_shipped_balance_preset_by_name_turns_the_balance_terms_on(corpus, tmp_path):
+    """`--simulation balance` (presets/simulation/balance.toml, based on the default, naming
+    presets/qp/balance.toml) cleans the clip, and differently from the default: the terms act."""
+    poses = {}
+    for name in ("default", "balance"):
+        report = tmp_path / f"{name}.json"
+        out = tmp_path / name
+        args = [str(corpus / "walk00.bvh"), "--out-dir", str(out), "--frames", "1:20", "--json", str(report)]
+        assert main(["clean", *args, "--simulation", name]) == 0
+        entry = json.loads(report.read_text())["files"][0]
+        assert entry["status"] == "cleaned", entry["reason"]
+        poses[name] = Path(entry["output"]).read_text().split("MOTION", 1)[1]
+    assert poses["balance"] != poses["default"]
+
+
 def test_friction_out_of_range_on_the_command_line(corpus, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["clean", str(corpus / "walk00.bvh"), "--mu", "9"])

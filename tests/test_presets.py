@@ -1,12 +1,15 @@
 """The preset loader names the file and the key of every wrong value."""
 
 import tomllib
+from dataclasses import replace
 
 import pytest
 
 from foot_contact_physics.core.character import character_settings
 from foot_contact_physics.core.contact_cases import load_case
 from foot_contact_physics.core.presets import PRESETS_DIR, Field, PresetError, load_preset
+from foot_contact_physics.core.simulate import load_simulation_settings
+from foot_contact_physics.core.tracking_qp import load_qp_settings
 
 SCHEMA = {
     "mu": Field(float, low=0.0, high=2.0),
@@ -77,10 +80,15 @@ def test_missing_file(tmp_path):
 )
 def test_non_finite_numbers_and_syntax_errors_name_the_key(tmp_path, text, words):
     path = write(tmp_path, text)
+    assert_one_line_error(path, path, words)
+
+
+def assert_one_line_error(path, at, words):
+    """Loading `path` fails with one line that starts with the file `at` and holds every word."""
     with pytest.raises(PresetError) as err:
         load_preset(path, SCHEMA)
     message = str(err.value)
-    assert message.startswith(f"{path}: ") and "\n" not in message
+    assert message.startswith(f"{at}: ") and "\n" not in message
     for word in words:
         assert word in message
 
@@ -118,3 +126,81 @@ def test_character_settings_over_the_preset_name_the_key(text, words):
     with pytest.raises(PresetError) as err:
         character_settings(tomllib.loads(text))
     assert str(err.value).startswith("character settings: ") and words in str(err.value)
+
+
+BASE = (
+    'mu = 0.5\nk = 4\nname = "a"\nbones = {hip = "Hips", knee = "Knee"}\n'
+    + "[solver]\neps = 1e-4\niterations = 20\n"
+)
+
+
+def test_a_preset_based_on_another_holds_only_what_differs(tmp_path):
+    """`based_on` lays a file's keys over another's: nested tables key by key, in a chain, by name
+    (beside the file) or by a .toml path relative to its folder."""
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "mid.toml").write_text('based_on = "../base.toml"\nk = 6\n[solver]\neps = 1e-3\n')
+    (tmp_path / "sub" / "top.toml").write_text('based_on = "mid"\nbones = {knee = "Shin"}\n')
+    values = load_preset(tmp_path / "sub" / "top.toml", SCHEMA)
+    assert values == {
+        "mu": 0.5,
+        "k": 6,
+        "name": "a",
+        "enabled": True,
+        "bones": {"hip": "Hips", "knee": "Shin"},
+        "solver": {"eps": 1e-3, "iterations": 20},
+    }
+    assert load_preset(tmp_path / "base.toml", SCHEMA)["solver"] == {"eps": 1e-4, "iterations": 20}
+
+
+@pytest.mark.parametrize(
+    ("files", "at", "words"),
+    [
+        (
+            {"p.toml": 'based_on = "q"\n', "q.toml": 'based_on = "p.toml"\n'},
+            "q.toml",
+            ["leads back to", "a loop of presets"],
+        ),
+        ({"p.toml": 'based_on = "p"\n'}, "p.toml", ["leads back to"]),
+        (
+            {"p.toml": 'based_on = "nowhere"\n'},
+            "p.toml",
+            ["'based_on' = 'nowhere': no such preset", "nowhere.toml"],
+        ),
+        ({"p.toml": 'based_on = "gone.toml"\n'}, "p.toml", ["'based_on' = 'gone.toml': no such preset"]),
+        ({"p.toml": "based_on = 3\n"}, "p.toml", ["'based_on' must be a preset name or a .toml file, got 3"]),
+        ({"p.toml": 'based_on = "base"\nkk = 1\n', "base.toml": BASE}, "p.toml", ["unknown key 'kk'"]),
+        (
+            {"p.toml": 'based_on = "base"\n[solver]\neps = -1.0\n', "base.toml": BASE},
+            "p.toml",
+            ["'solver.eps' = -1.0"],
+        ),
+    ],
+)
+def test_a_bad_based_on_names_the_file(tmp_path, files, at, words):
+    """The message names the file at fault: the one that closes a loop, or the one with the bad key."""
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    assert_one_line_error(tmp_path / "p.toml", tmp_path / at, words)
+
+
+def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_path):
+    """female.toml is the default character but for its mass, table and stature; the balance QP is
+    the default but for its two balance weights, and the balance simulation names it. A user's file
+    anywhere finds a shipped preset by name."""
+    female, default = character_settings(path=PRESETS_DIR / "character" / "female.toml"), character_settings()
+    assert (female["total_mass"], female["sex"], female["units"]["typical_stature"]) == (62.0, "female", 1.65)
+    assert female == default | {
+        "total_mass": 62.0,
+        "sex": "female",
+        "units": default["units"] | {"typical_stature": 1.65},
+    }
+    balance, plain = load_qp_settings("balance"), load_qp_settings()
+    assert balance.centroidal == plain.centroidal | {"com_weight": 30.0, "angular_weight": 300.0}
+    assert replace(balance, centroidal=plain.centroidal) == plain
+    assert plain.centroidal["com_weight"] == plain.centroidal["angular_weight"] == 0.0
+    simulation = load_simulation_settings("balance")
+    assert simulation == load_simulation_settings() | {"qp": "balance"}
+    mine = tmp_path / "mine.toml"
+    mine.write_text('based_on = "balance"\n[centroidal]\ncom_kp = 80.0\n')
+    assert load_qp_settings(mine).centroidal == balance.centroidal | {"com_kp": 80.0}
