@@ -26,6 +26,17 @@ def _case_items() -> list[tuple[str, str, str]]:
     return items
 
 
+def simulation_preset_candidates(_settings, _context, edit_text: str) -> list[tuple[str, str]]:
+    """The Simulation Preset field's suggestions: (name, the file's first comment line) of every
+    presets/simulation/*.toml whose name contains `edit_text`; any other text (a file) is kept."""
+    out = []
+    for path in sorted((PRESETS_DIR / "simulation").glob("*.toml")):
+        if edit_text.strip().lower() in path.stem.lower():
+            first = path.read_text(encoding="utf-8").splitlines()[0]
+            out.append((path.stem, first.lstrip("# ").strip() if first.startswith("#") else ""))
+    return out
+
+
 # Read once at import: a static enum's items and the defaults are fixed when the classes register.
 CASE_ITEMS = _case_items()
 _DEFAULT_CASE = "case1"
@@ -174,6 +185,8 @@ class FootContactSettings(bpy.types.PropertyGroup):
         'same keys, or of only those that differ under based_on = "default", whose `qp` names the '
         "solver preset likewise (a file relative to the preset's folder); empty: default",
         default="default",
+        search=simulation_preset_candidates,
+        search_options={"SUGGESTION", "SORT"},
     )
     use_planner: BoolProperty(
         name="Footstep Planner",

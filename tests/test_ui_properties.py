@@ -18,7 +18,7 @@ bpy = pytest.importorskip("bpy")
 
 from test_ui_operator import registered  # noqa: E402, F401 -- registered: the add-on, a fixture
 
-from foot_contact_physics.addon import panels  # noqa: E402
+from foot_contact_physics.addon import panels, properties  # noqa: E402
 from foot_contact_physics.addon.action_io import write_action  # noqa: E402
 from foot_contact_physics.addon.armature_build import build_armature  # noqa: E402
 from foot_contact_physics.addon.contact_strip import (  # noqa: E402
@@ -42,7 +42,11 @@ from foot_contact_physics.addon.overlay import (  # noqa: E402
     polygon_segments,
 )
 from foot_contact_physics.addon.presets_menu import CharacterPresets, RigMapPresets  # noqa: E402
-from foot_contact_physics.addon.properties import FootContactSettings, RigMapSettings  # noqa: E402
+from foot_contact_physics.addon.properties import (  # noqa: E402
+    FootContactSettings,
+    RigMapSettings,
+    simulation_preset_candidates,
+)
 from foot_contact_physics.core.contact_cases import load_case  # noqa: E402
 from foot_contact_physics.core.presets import PRESETS_DIR  # noqa: E402
 from foot_contact_physics.core.procedural_walk import procedural_walk  # noqa: E402
@@ -94,6 +98,25 @@ def test_contact_cases_come_from_the_presets_with_their_descriptions(settings):
         case = load_case(path)
         assert (item.name, item.description) == (case.name, case.description)
     assert settings.case == "case1" and settings.mu == pytest.approx(load_case("case1").mu)
+
+
+def test_the_simulation_preset_field_suggests_the_shipped_presets(settings):
+    """Typing in the field lists the shipped simulation presets that match, each with its file's first
+    line; the field is the property's own search, and any other text (a file path) is still kept."""
+    prop = FootContactSettings.bl_rna.properties["simulation_preset"]
+    assert prop.default == "default"
+    declared = FootContactSettings.__annotations__["simulation_preset"]  # a string: postponed annotations
+    field = eval(declared, vars(properties)) if isinstance(declared, str) else declared
+    assert field.keywords["search"] is simulation_preset_candidates
+    assert "SUGGESTION" in field.keywords["search_options"]
+    names = [name for name, _ in simulation_preset_candidates(settings, bpy.context, "")]
+    assert names == sorted(p.stem for p in (PRESETS_DIR / "simulation").glob("*.toml"))
+    assert {"default", "balance"} <= set(names)
+    (balance,) = simulation_preset_candidates(settings, bpy.context, "BAL")
+    assert balance[0] == "balance" and "balance terms on" in balance[1]
+    assert simulation_preset_candidates(settings, bpy.context, "/no/such/preset.toml") == []
+    settings.simulation_preset = "/my/presets/sim.toml"
+    assert settings.simulation_preset == "/my/presets/sim.toml"
 
 
 # -- presets ---------------------------------------------------------------------------------------
