@@ -1,7 +1,7 @@
 """The paper's Fig. 6: tracking accuracy of the four contact cases on the two turning clips.
 
     uv run --no-sync python bench/bench_fig6.py [--clips DIR] [--cases case1 ...] [--plots DIR]
-        [--jobs N]
+        [--jobs N] [--simulation NAME]
 
 Each turning clip is cleaned by the core pipeline once per case (`CleanSettings(case=...)`); the
 simulation q is measured against the reference q_ref on the model's joint centres by
@@ -51,8 +51,9 @@ class CaseErrors:
     fps: float
 
 
-def measure(clip: Path, case: str) -> CaseErrors:
-    """Clean `clip` with `case` and measure the simulation against the reference."""
+def measure(clip: Path, case: str, simulation: str = "default") -> CaseErrors:
+    """Clean `clip` with `case` (and the simulation preset `simulation`) and measure the simulation
+    against the reference."""
     from foot_contact_physics.addon.action_io import read_motion
     from foot_contact_physics.addon.scene_import import load_armature
     from foot_contact_physics.core.metrics import compare_metrics, tracking_series
@@ -62,7 +63,7 @@ def measure(clip: Path, case: str) -> CaseErrors:
         armature = load_armature(clip)
     motion = read_motion(armature)
     motion.name = clip.stem
-    result = clean_motion(motion, CleanSettings(case=case))
+    result = clean_motion(motion, CleanSettings(case=case, simulation=simulation))
     q_ref, q_sim, fps = result.reference.q, result.q, result.reference.fps
     n = min(len(q_ref), len(q_sim))
     series = tracking_series(result.character, q_ref[:n], q_sim[:n])
@@ -161,13 +162,14 @@ def main() -> None:
     parser.add_argument("--cases", nargs="+", default=list(CASES))
     parser.add_argument("--plots", type=Path, default=DOCS)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. balance)")
     args = parser.parse_args()
 
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
-    print(f"python {platform.python_version()}; {args.jobs} worker processes")
+    print(f"python {platform.python_version()}; {args.jobs} worker processes; simulation {args.simulation}")
     print(code_state())
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
-    jobs = [(args.clips / f"{clip}.bvh", case) for clip in CLIPS for case in args.cases]
+    jobs = [(args.clips / f"{clip}.bvh", case, args.simulation) for clip in CLIPS for case in args.cases]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(measure, *zip(*jobs, strict=True)))
     print(table(rows), end="\n\n")

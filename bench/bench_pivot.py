@@ -2,6 +2,7 @@
 in half a second, per contact case, as a markdown table.
 
     uv run --no-sync python bench/bench_pivot.py [--cases case1 case2 case3 case4] [--no-planner]
+        [--simulation NAME]
 
 Clip: `procedural_walk` without skate or sink (fps 30): the left foot is planted through the turn and
 the mocap turns it about its ball. Over the turn's frames, per case:
@@ -71,9 +72,9 @@ def touching_slip(site: np.ndarray, ground: float, tolerance: float) -> float:
     return float(np.linalg.norm(np.diff(site[:, :2], axis=0), axis=1)[both].sum())
 
 
-def measure(case: str, planner: str | None) -> dict:
+def measure(case: str, planner: str | None, simulation: str = "default") -> dict:
     motion, (first, last) = pivot_clip()
-    cleaner = Cleaner(motion, CleanSettings(case=case, planner=planner))
+    cleaner = Cleaner(motion, CleanSettings(case=case, planner=planner, simulation=simulation))
     sim = cleaner.simulation
     sim.advance(cleaner.reference.n_frames)
     span = slice(first, last + 1)
@@ -103,9 +104,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=["case1", "case2", "case3", "case4"])
     parser.add_argument("--no-planner", action="store_true")
+    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. balance)")
     args = parser.parse_args()
     planner = None if args.no_planner else "default"
-    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs; planner: {planner or 'off'}\n")
+    print(
+        f"machine: {platform.platform()}, {os.cpu_count()} CPUs; planner: {planner or 'off'}; "
+        f"simulation: {args.simulation}\n"
+    )
     columns = (
         "turn frames",
         "ref yaw deg",
@@ -117,7 +122,7 @@ def main() -> None:
     print(f"| case | {' | '.join(columns)} | lift mm | deepest mm | re-syncs (in the turn) |")
     print("|---|---|" + "---:|" * (len(columns) + 2))
     for case in args.cases:
-        m = measure(case, planner)
+        m = measure(case, planner, args.simulation)
         cells = (
             m["frames"],
             f"{m['ref_yaw_deg']:.1f}",
