@@ -149,13 +149,16 @@ def character_preset(name: str) -> dict:
 
 def simulation_preset(name: str) -> str:
     """The simulation preset `name` (presets/simulation/<name>.toml) or at path `name` (*.toml),
-    checked with the QP preset it names; a file comes back as a full path (workers may start
-    elsewhere)."""
+    checked with the QP and planner presets it names; a file comes back as a full path (workers may
+    start elsewhere)."""
     path = _preset_file("simulation", name)
+    from ..core.footstep_planner import load_planner_settings
     from ..core.simulate import load_simulation_settings
     from ..core.tracking_qp import load_qp_settings
 
-    load_qp_settings(load_simulation_settings(path)["qp"])
+    settings = load_simulation_settings(path)
+    load_qp_settings(settings["qp"])
+    load_planner_settings(settings["planner"])
     return str(path.resolve()) if path.suffix == ".toml" else name
 
 

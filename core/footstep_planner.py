@@ -10,7 +10,9 @@ deviates; world horizontal [m, m/s]) is rolled out over a short horizon under th
 (ballistic where the schedule has no foot down). What the IPC does is what the character should do:
 - a swinging foot lands where the cart is predicted to be at its touchdown, shifted from the mocap's
   footprint by the cart's predicted deviation (small ones left to the tracking, large ones clamped
-  to `max_step_shift`); the shift blends in over the swing, and the foot is kept off the floor;
+  to `max_step_shift`; across the facing direction moved by `capture_lateral` of the way towards the
+  predicted capture point's, 0 by default); the shift blends in over the swing, and the foot is kept
+  off the floor;
 - a planted foot stays where it touched down: the slower of its toe and heel points in the mocap
   (the pivot) is held in place while the mocap's foot turns about it, so skating is removed from
   the reference;
@@ -31,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from .character import Character
-from .ipc import IPC, LQRWeights, com_of, com_velocity_of, desired_velocities, state_from_com
+from .ipc import GRAVITY, IPC, LQRWeights, com_of, com_velocity_of, desired_velocities, state_from_com
 from .leg_ik import LegIK
 from .presets import Field, load_preset, preset_path
 from .reference import Reference
@@ -49,6 +51,7 @@ PLANNER_SCHEMA = {
     "root_follow": Field(float, low=0.0, high=1.0),
     "max_step_shift": Field(float, low=0.0),
     "step_deadband": Field(float, low=0.0),
+    "capture_lateral": Field(float, low=0.0, high=1.0),
     "max_slide_speed": Field(float, low=0.0),
     "pivot_switch": Field(float, low=0.0),
     "min_length": Field(float, low=0.05),
@@ -338,9 +341,21 @@ class BalancePlanner:
 
     def _landing_step(self, side: str, f: int, touchdown: int, deviation: np.ndarray) -> np.ndarray:
         """(2,) [m] the landing shift a swinging foot adds to its lift-off shift: the IPC cart's
-        predicted deviation at `touchdown` (less the dead band, at most `max_step_shift`)."""
+        predicted deviation at `touchdown`, moved across the facing direction by `capture_lateral`
+        of the way to the predicted capture point's (c + c' / sqrt(g / l)), less the dead band, at
+        most `max_step_shift`."""
         ahead = min(touchdown - f, len(deviation) - 1)
         landing = deviation[ahead, 0:2]
+        share = self.settings["capture_lateral"]
+        if share > 0.0:
+            length = self.lengths[f]
+            predicted = deviation[ahead]
+            capture = com_of(predicted, length) + com_velocity_of(predicted, length) / np.sqrt(
+                GRAVITY / length
+            )
+            facing = self.headings[min(touchdown, len(self.headings) - 1)]
+            across = np.array([-facing[1], facing[0]])
+            landing = landing + share * ((capture - landing) @ across) * across
         size, band = np.linalg.norm(landing), self.settings["step_deadband"]
         landing = landing * max(0.0, 1.0 - band / size) if size > 0 else landing  # small ones: the mocap's
         step = landing - self._lift[side]

@@ -54,7 +54,9 @@ class CleanSettings:
     fps: float | None = None  # frame-rate override
     frames: tuple[int, int] | None = None  # range to simulate; None: all
     simulation: str = "default"  # presets/simulation/<name>.toml
-    planner: str | None = "default"  # presets/planner/<name>.toml; None: pure tracking (no balance planner)
+    # presets/planner/<name>.toml (or a .toml file); "default": the one the simulation preset names
+    # (its `planner`, presets/planner/default.toml unless it says otherwise); None: pure tracking
+    planner: str | None = "default"
     rig_map: dict[str, str] | None = None
     # (F, 2) per frame of the motion and foot (left, right): +1 force contact, -1 force none, 0 auto
     contact_overrides: np.ndarray | None = None
@@ -152,16 +154,18 @@ class Cleaner:
             _apply_overrides(self.schedule, np.asarray(s.contact_overrides)[first : last + 1])
         self.seconds["schedule"] = time.perf_counter() - started
         started = time.perf_counter()
+        simulation = load_simulation_settings(s.simulation)
         planner = None
         if s.planner is not None:
             feet = {side: self.schedule.foot(side).active for side in FOOT_SIDES}
-            planner = BalancePlanner(self.character, self.reference, feet, load_planner_settings(s.planner))
+            name = simulation["planner"] if s.planner == "default" else s.planner
+            planner = BalancePlanner(self.character, self.reference, feet, load_planner_settings(name))
         self.simulation = Simulation(
             self.character,
             self.reference,
             layout,
             self.schedule.active,
-            load_simulation_settings(s.simulation),
+            simulation,
             planner,
             passive=np.isin(np.arange(clip.n_frames) + clip.frame_start, self.floor),
         )

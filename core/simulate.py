@@ -35,6 +35,7 @@ from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
 SIMULATION_SCHEMA = {
     "step_rate": Field(float, low=30.0, high=2000.0),
     "qp": Field(str),
+    "planner": Field(str),
     "fall": {
         "height": Field(float, low=0.0),
         "distance": Field(float, low=0.0),
@@ -60,13 +61,15 @@ def substeps_per_frame(step_rate: float, fps: float) -> int:
 
 
 def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
-    """presets/simulation/<name>.toml (or a TOML path), checked. A `qp` that names a .toml file by a
-    relative path is taken relative to this preset's folder (returned as a full path)."""
+    """presets/simulation/<name>.toml (or a TOML path), checked. A `qp` or `planner` that names a
+    .toml file by a relative path is taken relative to this preset's folder (returned as a full
+    path)."""
     path = preset_path("simulation", name_or_path)
     settings = load_preset(path, SIMULATION_SCHEMA, "simulation")
-    qp = Path(settings["qp"])
-    if qp.suffix == ".toml" and not qp.is_absolute():
-        settings["qp"] = str(path.resolve().parent / qp)
+    for key in ("qp", "planner"):
+        named = Path(settings[key])
+        if named.suffix == ".toml" and not named.is_absolute():
+            settings[key] = str(path.resolve().parent / named)
     return settings
 
 

@@ -231,6 +231,27 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     assert not pure <= resyncs_after(motion, None, frame, 0.0 * left)  # pure tracking falls
 
 
+def test_the_balance_presets_catch_the_issues_sideways_push_by_stepping_to_the_capture_point():
+    """40 N s to the left as the left foot lifts (the issue's push): with `--simulation balance`
+    (the QP's balance terms, and sideways landings aimed at the predicted capture point) no fall is
+    added within a second, where the default adds one. At 30 N s, which both survive, the left foot
+    lands further out than the cart's prediction puts it (8.1 -> 13.4 cm when measured)."""
+    motion = walk(None)
+    frame = push_frame(motion)
+    left = direction(motion, frame, sideways=True)
+    landed = {}
+    for simulation in ("default", "balance"):
+        unpushed = resyncs_after(motion, "default", frame, 0.0 * left, simulation=simulation)
+        survived = resyncs_after(motion, "default", frame, 40.0 * left, simulation=simulation) <= unpushed
+        assert survived == (simulation == "balance"), simulation
+        sim = pushed(motion, "default", frame, 30.0 * left, simulation).simulation
+        assert {f for f in sim.result.resynced if f >= frame} <= unpushed
+        assert sim.planner.settings["capture_lateral"] == (1.0 if simulation == "balance" else 0.0)
+        touchdown = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
+        landed[simulation] = sim.planner.record.foot_shift[touchdown["frame"], 0] @ left[:2]
+    assert landed["balance"] > landed["default"] + 0.03  # at least 3 cm further the way of the push
+
+
 def test_a_forward_push_is_recovered_from_to_the_clips_end():
     """40 N s forward as the left foot lifts: the walk goes on to the clip's end (2.4 s more)
     without a re-sync that the unpushed walk does not have, with the planner and without it."""

@@ -7,6 +7,7 @@ import pytest
 
 from foot_contact_physics.core.character import character_settings
 from foot_contact_physics.core.contact_cases import load_case
+from foot_contact_physics.core.footstep_planner import load_planner_settings
 from foot_contact_physics.core.presets import PRESETS_DIR, Field, PresetError, load_preset
 from foot_contact_physics.core.simulate import load_simulation_settings
 from foot_contact_physics.core.tracking_qp import load_qp_settings
@@ -186,8 +187,9 @@ def test_a_bad_based_on_names_the_file(tmp_path, files, at, words):
 
 def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_path):
     """female.toml is the default character but for its mass, table and stature; the balance QP is
-    the default but for its two balance weights, and the balance simulation names it. A user's file
-    anywhere finds a shipped preset by name."""
+    the default but for its two balance weights, the balance planner but for its sideways capture
+    steps and dead band, and the balance simulation names both. A user's file anywhere finds a
+    shipped preset by name."""
     female, default = character_settings(path=PRESETS_DIR / "character" / "female.toml"), character_settings()
     assert (female["total_mass"], female["sex"], female["units"]["typical_stature"]) == (62.0, "female", 1.65)
     assert female == default | {
@@ -200,7 +202,10 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     assert replace(balance, centroidal=plain.centroidal) == plain
     assert plain.centroidal["com_weight"] == plain.centroidal["angular_weight"] == 0.0
     simulation = load_simulation_settings("balance")
-    assert simulation == load_simulation_settings() | {"qp": "balance"}
+    assert simulation == load_simulation_settings() | {"qp": "balance", "planner": "balance"}
+    planner = load_planner_settings("default")
+    assert planner["capture_lateral"] == 0.0
+    assert load_planner_settings("balance") == planner | {"capture_lateral": 1.0, "step_deadband": 0.1}
     mine = tmp_path / "mine.toml"
     mine.write_text('based_on = "balance"\n[centroidal]\ncom_kp = 80.0\n')
     assert load_qp_settings(mine).centroidal == balance.centroidal | {"com_kp": 80.0}
