@@ -347,7 +347,8 @@ def test_a_simulation_preset_from_the_command_line_reaches_the_workers(corpus, t
 
 def test_the_shipped_balance_preset_by_name_turns_the_balance_terms_on(corpus, tmp_path):
     """`--simulation balance` (presets/simulation/balance.toml, based on the default, naming
-    presets/qp/balance.toml) cleans the clip, and differently from the default: the terms act."""
+    presets/qp/balance.toml and presets/planner/balance.toml) cleans the clip, and differently from
+    the default: the terms act."""
     poses = {}
     for name in ("default", "balance"):
         report = tmp_path / f"{name}.json"
