@@ -77,9 +77,10 @@ def _add_clean(sub, common: argparse.ArgumentParser) -> None:
         "--simulation",
         default="default",
         metavar="NAME",
-        help="simulation preset: a name in presets/simulation (default; balance: the QP's balance terms and "
-        "capture steps on) or a .toml file of the same keys (step rate, fall limits, and `qp` and `planner`: "
-        'the QP and planner presets), or of only those that differ, under based_on = "default"',
+        help="simulation preset: a name in presets/simulation (default: the QP's balance terms and capture "
+        "steps on; paper: the paper's objective and IPC steps) or a .toml file of the same keys (step "
+        "rate, fall limits, and `qp` and `planner`: the QP and planner presets), or of only those that "
+        'differ, under based_on = "default"',
     )
     clean.add_argument("--fps", type=_positive, help="frame rate override (the file's header may lie)")
     clean.add_argument("--mass", type=_positive, help="total mass in kg (default from the character preset)")

@@ -162,7 +162,7 @@ def main() -> None:
     parser.add_argument("--cases", nargs="+", default=list(CASES))
     parser.add_argument("--plots", type=Path, default=DOCS)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. balance)")
+    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     args = parser.parse_args()
 
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")

@@ -104,7 +104,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=["case1", "case2", "case3", "case4"])
     parser.add_argument("--no-planner", action="store_true")
-    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. balance)")
+    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     args = parser.parse_args()
     planner = None if args.no_planner else "default"
     print(

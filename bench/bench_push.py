@@ -137,7 +137,7 @@ def main() -> None:
     parser.add_argument("--clip")
     parser.add_argument("--frame", type=int)
     parser.add_argument("--jobs", type=int, default=os.cpu_count())
-    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. balance)")
+    parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     a = parser.parse_args()
     frame = a.frame if a.frame is not None else push_frame(walk(a.clip))
     runs = [(a.clip, p, frame, side, a.simulation) for p in ("default", None) for side in (False, True)]

@@ -49,12 +49,16 @@ def preset_path(kind: str, name_or_path: str | Path) -> Path:
     return path if path.suffix == ".toml" else PRESETS_DIR / kind / f"{name_or_path}.toml"
 
 
-def load_preset(path: str | Path, schema: dict[str, Any], kind: str | None = None) -> dict[str, Any]:
+def load_preset(
+    path: str | Path, schema: dict[str, Any], kind: str | None = None, file_keys: tuple[str, ...] = ()
+) -> dict[str, Any]:
     """Read a TOML file (over its `based_on` preset, if it names one) and check it against
     `schema`; returns the values with defaults filled in. `kind` (e.g. "qp") is the shipped folder
-    a base's name is also looked up in."""
+    a base's name is also looked up in. A top-level key in `file_keys` whose value is a relative
+    .toml path is taken relative to the folder of the file that sets it (returned as a full path),
+    so a base's paths still work from a preset elsewhere."""
     path = Path(path)
-    return check_preset(_layered(path, kind, ()), schema, str(path))
+    return check_preset(_layered(path, kind, (), file_keys), schema, str(path))
 
 
 def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -66,9 +70,15 @@ def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _layered(path: Path, kind: str | None, seen: tuple[Path, ...]) -> dict[str, Any]:
+def _layered(
+    path: Path, kind: str | None, seen: tuple[Path, ...], file_keys: tuple[str, ...]
+) -> dict[str, Any]:
     """The table of the file at `path` laid over its `based_on` chain (unchecked)."""
     data = _read(path)
+    for key in file_keys:
+        value = data.get(key)
+        if isinstance(value, str) and value.endswith(".toml") and not Path(value).is_absolute():
+            data[key] = str(path.resolve().parent / value)
     base = data.pop(BASED_ON, None)
     if base is None:
         return data
@@ -78,7 +88,7 @@ def _layered(path: Path, kind: str | None, seen: tuple[Path, ...]) -> dict[str, 
     seen = (*seen, path.resolve())
     if base_path.resolve() in seen:
         raise PresetError(f"{path}: '{BASED_ON}' = {base!r} leads back to {base_path}: a loop of presets")
-    return merged(_layered(base_path, kind, seen), data)
+    return merged(_layered(base_path, kind, seen, file_keys), data)
 
 
 def _base_path(path: Path, base: str, kind: str | None) -> Path:

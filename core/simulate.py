@@ -62,15 +62,10 @@ def substeps_per_frame(step_rate: float, fps: float) -> int:
 
 def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
     """presets/simulation/<name>.toml (or a TOML path), checked. A `qp` or `planner` that names a
-    .toml file by a relative path is taken relative to this preset's folder (returned as a full
-    path)."""
+    .toml file by a relative path is taken relative to the folder of the preset that sets it (this
+    one or a `based_on` base; returned as a full path)."""
     path = preset_path("simulation", name_or_path)
-    settings = load_preset(path, SIMULATION_SCHEMA, "simulation")
-    for key in ("qp", "planner"):
-        named = Path(settings[key])
-        if named.suffix == ".toml" and not named.is_absolute():
-            settings[key] = str(path.resolve().parent / named)
-    return settings
+    return load_preset(path, SIMULATION_SCHEMA, "simulation", file_keys=("qp", "planner"))
 
 
 def contact_points(character: Character) -> list[ContactPoint]:

@@ -206,13 +206,20 @@ class TrackingQP:
         nv, c, s, full = self.model.nv, self.contacts, self.settings, self.settings.form == "full"
         nb = len(self.bounds.v_index)
         self.n_eom = nv if full else 6
-        self.n = nv + c.n_lambda + (nv - 6 if full else 0)
-        self.m = self.n_eom + c.n_rows + c.n_lambda + nb
+        ce, n_tau = s.centroidal, nv - 6 if full else 0
+        # the whole-body balance terms cost on 3 variables each, which equal sums over the forces
+        # (rows of A): P stays sparse where a cost on the forces themselves made its lambda block dense
+        self._momenta = [name for name in ("com", "angular") if ce[f"{name}_weight"] > 0]
+        n_y = 3 * len(self._momenta)
+        self.n = nv + c.n_lambda + n_tau + n_y
+        self.m = self.n_eom + c.n_rows + c.n_lambda + nb + n_y
         self.r_cone = self.n_eom + np.arange(c.n_rows)
         self.r_force = self.n_eom + c.n_rows + np.arange(c.n_lambda)
         self.r_bound = self.n_eom + c.n_rows + c.n_lambda + np.arange(nb)
+        self.r_y = self.n_eom + c.n_rows + c.n_lambda + nb + np.arange(n_y)
         self.c_lam = nv + np.arange(c.n_lambda)
-        self.c_tau = nv + c.n_lambda + np.arange(nv - 6 if full else 0)
+        self.c_tau = nv + c.n_lambda + np.arange(n_tau)
+        self.c_y = nv + c.n_lambda + n_tau + np.arange(n_y)
         kin = self.kin
         # P: tracking is diagonal, each end effector couples its support; lambda is diagonal
         p_mask = np.zeros((self.n, self.n), dtype=bool)
@@ -221,14 +228,11 @@ class TrackingQP:
             cols = support_columns(self.model, self.model.frames[f].parentJoint)
             p_mask[np.ix_(cols, cols)] = True
         p_mask[self.c_lam, self.c_lam] = True
-        ce = s.centroidal
-        self._centroidal = ce["com_weight"] > 0 or ce["angular_weight"] > 0
-        if self._centroidal:  # the momentum rates are sums over all forces: the lambda block is dense
-            p_mask[np.ix_(self.c_lam, self.c_lam)] = True
+        p_mask[self.c_y, self.c_y] = True
         self.P_pattern = FixedPattern(p_mask, upper=True)
         self.P = np.zeros((self.n, self.n))
         self.P[self.c_lam, self.c_lam] = s.force_weight * s.force_scale**2
-        self._force_block = self.P[np.ix_(self.c_lam, self.c_lam)]  # a copy: w_c alone, diagonal
+        self.P[self.c_y, self.c_y] = np.repeat([ce[f"{name}_weight"] for name in self._momenta], 3)
         a_mask = np.zeros((self.m, self.n), dtype=bool)
         if full:
             for j in range(1, self.model.njoints):  # M_ij != 0 only when i, j are on one branch
@@ -241,8 +245,11 @@ class TrackingQP:
         a_mask[self.r_cone, :nv] = kin.point_mask[c.row_point] > 0
         a_mask[self.r_force, self.c_lam] = True
         a_mask[self.r_bound, self.bounds.v_index] = True
+        a_mask[np.ix_(self.r_y, self.c_lam)] = True
+        a_mask[self.r_y, self.c_y] = True
         self.A_pattern = FixedPattern(a_mask)
         self.A = np.zeros((self.m, self.n))
+        self.A[self.r_y, self.c_y] = -1.0  # y = (rows of the forces) lambda: l = u = 0
         self.A[self.r_force, self.c_lam] = 1.0
         self.A[self.r_bound, self.bounds.v_index] = 1.0
         self._bound_col = np.full(self.m, -1)  # per row of one variable's bounds that variable, else -1
@@ -275,6 +282,8 @@ class TrackingQP:
         self._cone = slice(self.n_eom, self.n_eom + c.n_rows)
         self._force = slice(self.n_eom + c.n_rows, self.n_eom + c.n_rows + c.n_lambda)
         self._lam = slice(nv, nv + c.n_lambda)
+        self._y_rows = {name: self.r_y[3 * i] + np.arange(3) for i, name in enumerate(self._momenta)}
+        self._y_cols = {name: self.c_y[3 * i] + np.arange(3) for i, name in enumerate(self._momenta)}
 
     # --- a step in stages (public so that the benchmark can time them) -------------------------
 
@@ -346,7 +355,7 @@ class TrackingQP:
         A[cone, :nv] = c.cone_rows
         np.add(c.cone_lower, s.margin, out=self.l[cone])
         np.divide(c.force_upper, s.force_scale, out=self.u[self._force])
-        if self._centroidal:
+        if self._momenta:
             self._centroidal_terms()
 
     def _centroidal_terms(self) -> None:
@@ -354,32 +363,38 @@ class TrackingQP:
         the contact forces (Newton and Euler for the whole body, world frame, per unit mass):
         com_weight/2 |sum f / m + g - a_d|^2, a_d = a_r + com_kp (c_r - c) + com_kd (cdot_r - cdot);
         angular_weight/2 |sum (p - c) x f / m - r_d|^2, r_d = (Ldot_r + angular_kd (L_r - L)) / m,
-        L about the centre of mass. They let the body keep its balance against the joints' tracking
-        (the reference's momentum is not always one that its contacts can make)."""
+        L about the centre of mass. Each is a cost on 3 variables y and 3 rows y = R lambda of A.
+        They let the body keep its balance against the joints' tracking (the reference's momentum is
+        not always one that its contacts can make)."""
         m, d, dr, s, c = self.model, self.data, self.data_ref, self.settings, self.contacts
-        ce, k = s.centroidal, s.force_scale / self._mass
+        ce, k, A, lam = s.centroidal, s.force_scale / self._mass, self.A, self._lam
         level = pin.KinematicLevel
         pin.centerOfMass(m, d, level.VELOCITY, False)  # compute_terms ran the kinematics at (q, v)
         pin.centerOfMass(m, dr, level.ACCELERATION, False)  # assemble ran them at the reference's
-        block, linear = self._force_block.copy(), self.q[self._lam]
-        linear[:] = 0.0
-        if ce["com_weight"] > 0:
-            rows = c.gen_dirs.T * k  # (3, n_lambda): sum f / m of x
+        if "com" in self._y_rows:
+            rows = self._y_rows["com"]
+            np.multiply(c.gen_dirs.T, k, out=A[rows[0] : rows[-1] + 1, lam])  # sum f / m of x
             want = (
                 dr.acom[0] + ce["com_kp"] * (dr.com[0] - d.com[0]) + ce["com_kd"] * (dr.vcom[0] - d.vcom[0])
             )
             want -= m.gravity.linear
-            block += ce["com_weight"] * rows.T @ rows
-            linear -= ce["com_weight"] * rows.T @ want
-        if ce["angular_weight"] > 0:
-            arms = self.kin.position[c.gen_point] - d.com[0]
-            rows = np.cross(arms, c.gen_dirs).T * k  # (3, n_lambda): torque about the COM / m
+            self.q[self._y_cols["com"]] = want * -ce["com_weight"]
+        if "angular" in self._y_rows:
+            rows = self._y_rows["angular"]
+            arm = self.kin.position[c.gen_point] - d.com[0]  # (n_lambda, 3)
+            u = c.gen_dirs
+            out = A[rows[0] : rows[-1] + 1, lam]  # torque about the COM / m of x: (arm x u)^T k
+            np.multiply(arm[:, 1], u[:, 2], out=out[0])
+            out[0] -= arm[:, 2] * u[:, 1]
+            np.multiply(arm[:, 2], u[:, 0], out=out[1])
+            out[1] -= arm[:, 0] * u[:, 2]
+            np.multiply(arm[:, 0], u[:, 1], out=out[2])
+            out[2] -= arm[:, 1] * u[:, 0]
+            out *= k
             pin.computeCentroidalMomentum(m, d)
             pin.computeCentroidalMomentumTimeVariation(m, dr)
             want = (dr.dhg.angular + ce["angular_kd"] * (dr.hg.angular - d.hg.angular)) / self._mass
-            block += ce["angular_weight"] * rows.T @ rows
-            linear -= ce["angular_weight"] * rows.T @ want
-        self.P[self._lam, self._lam] = block
+            self.q[self._y_cols["angular"]] = want * -ce["angular_weight"]
 
     def _end_effector_terms(self, v, active) -> tuple[np.ndarray, np.ndarray]:
         """Weighted rows sqrt(w) J_k (6K, nv) and targets sqrt(w) (pdd_k,d - dJ_k v) (6K,).

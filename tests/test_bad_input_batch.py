@@ -324,12 +324,12 @@ def test_a_simulation_preset_naming_a_malformed_qp_preset_is_a_usage_error(corpu
 
 
 def test_a_simulation_preset_from_the_command_line_reaches_the_workers(corpus, tmp_path, monkeypatch):
-    """Its step rate and its QP preset (the balance terms on, relative to the preset's folder) are
+    """Its step rate and its QP preset (other balance weights, relative to the preset's folder) are
     the ones the clean uses, from a worker started elsewhere."""
     qp_text = (PRESETS_DIR / "qp" / "default.toml").read_text()
     for old, new in (
-        ("com_weight = 0.0", "com_weight = 10.0"),
-        ("angular_weight = 0.0", "angular_weight = 100.0"),
+        ("com_weight = 30.0", "com_weight = 10.0"),
+        ("angular_weight = 300.0", "angular_weight = 100.0"),
     ):
         assert old in qp_text
         qp_text = qp_text.replace(old, new)
@@ -345,12 +345,12 @@ def test_a_simulation_preset_from_the_command_line_reaches_the_workers(corpus, t
     assert substeps_per_frame(load_simulation_settings()["step_rate"], fps) == 5  # the default's
 
 
-def test_the_shipped_balance_preset_by_name_turns_the_balance_terms_on(corpus, tmp_path):
-    """`--simulation balance` (presets/simulation/balance.toml, based on the default, naming
-    presets/qp/balance.toml and presets/planner/balance.toml) cleans the clip, and differently from
-    the default: the terms act."""
+def test_the_shipped_paper_preset_by_name_turns_the_balance_terms_off(corpus, tmp_path):
+    """`--simulation paper` (presets/simulation/paper.toml, based on the default, naming
+    presets/qp/paper.toml and presets/planner/paper.toml) cleans the clip, and differently from
+    the default: the default's balance terms act."""
     poses = {}
-    for name in ("default", "balance"):
+    for name in ("default", "paper"):
         report = tmp_path / f"{name}.json"
         out = tmp_path / name
         args = [str(corpus / "walk00.bvh"), "--out-dir", str(out), "--frames", "1:20", "--json", str(report)]
@@ -358,7 +358,7 @@ def test_the_shipped_balance_preset_by_name_turns_the_balance_terms_on(corpus, t
         entry = json.loads(report.read_text())["files"][0]
         assert entry["status"] == "cleaned", entry["reason"]
         poses[name] = Path(entry["output"]).read_text().split("MOTION", 1)[1]
-    assert poses["balance"] != poses["default"]
+    assert poses["paper"] != poses["default"]
 
 
 def test_friction_out_of_range_on_the_command_line(corpus, capsys):

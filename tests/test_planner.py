@@ -231,25 +231,26 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     assert not pure <= resyncs_after(motion, None, frame, 0.0 * left)  # pure tracking falls
 
 
-def test_the_balance_presets_catch_the_issues_sideways_push_by_stepping_to_the_capture_point():
-    """40 N s to the left as the left foot lifts (the issue's push): with `--simulation balance`
-    (the QP's balance terms, and sideways landings aimed at the predicted capture point) no fall is
-    added within a second, where the default adds one. At 30 N s, which both survive, the left foot
-    lands further out than the cart's prediction puts it (8.1 -> 13.4 cm when measured)."""
+def test_the_default_catches_the_issues_sideways_push_by_stepping_to_the_capture_point():
+    """40 N s to the left as the left foot lifts (the issue's push): by default (the QP's balance
+    terms, and sideways landings aimed at the predicted capture point) no fall is added within a
+    second, where `--simulation paper` (the paper's objective and IPC steps) adds one. At 30 N s,
+    which both survive, the left foot lands further out than the cart's prediction puts it (8.1 ->
+    13.4 cm when measured)."""
     motion = walk(None)
     frame = push_frame(motion)
     left = direction(motion, frame, sideways=True)
     landed = {}
-    for simulation in ("default", "balance"):
+    for simulation in ("default", "paper"):
         unpushed = resyncs_after(motion, "default", frame, 0.0 * left, simulation=simulation)
         survived = resyncs_after(motion, "default", frame, 40.0 * left, simulation=simulation) <= unpushed
-        assert survived == (simulation == "balance"), simulation
+        assert survived == (simulation == "default"), simulation
         sim = pushed(motion, "default", frame, 30.0 * left, simulation).simulation
         assert {f for f in sim.result.resynced if f >= frame} <= unpushed
-        assert sim.planner.settings["capture_lateral"] == (1.0 if simulation == "balance" else 0.0)
+        assert sim.planner.settings["capture_lateral"] == (1.0 if simulation == "default" else 0.0)
         touchdown = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
         landed[simulation] = sim.planner.record.foot_shift[touchdown["frame"], 0] @ left[:2]
-    assert landed["balance"] > landed["default"] + 0.03  # at least 3 cm further the way of the push
+    assert landed["default"] > landed["paper"] + 0.03  # at least 3 cm further the way of the push
 
 
 def test_a_forward_push_is_recovered_from_to_the_clips_end():
@@ -267,10 +268,13 @@ def test_a_much_shorter_stride_lands_earlier_at_the_mocap_swing_speed():
     """60 N s forward 4 frames after the left foot lifts: the sped-up body plans the left foot's next
     stride more than `trigger` of the mocap's step shorter, so its touchdown moves earlier, in the
     planner's schedule and the simulation's, its swing warped onto the shorter duration; a reset
-    before it undoes the move. (It changes none of the shared clips.)"""
+    before it undoes the move. (It changes none of the shared clips. The push is made under the
+    `paper` preset: with the default's balance terms and capture steps no forward push of 40-80 N s
+    0-10 frames after the lift retimes a step.)"""
     motion = walk(None)
     frame = push_frame(motion) + 4
-    cleaner = pushed(motion, "default", frame, 60.0 * direction(motion, frame, sideways=False))
+    impulse = 60.0 * direction(motion, frame, sideways=False)
+    cleaner = pushed(motion, "default", frame, impulse, simulation="paper")
     sim, planner = cleaner.simulation, cleaner.simulation.planner
     while not cleaner.done:
         cleaner.advance(50)

@@ -186,10 +186,10 @@ def test_a_bad_based_on_names_the_file(tmp_path, files, at, words):
 
 
 def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_path):
-    """female.toml is the default character but for its mass, table and stature; the balance QP is
-    the default but for its two balance weights, the balance planner but for its sideways capture
-    steps and dead band, and the balance simulation names both. A user's file anywhere finds a
-    shipped preset by name."""
+    """female.toml is the default character but for its mass, table and stature; the paper QP is
+    the default without its two balance weights, the paper planner without its sideways capture
+    steps and with the 5 cm dead band, and the paper simulation names both. A user's file anywhere
+    finds a shipped preset by name."""
     female, default = character_settings(path=PRESETS_DIR / "character" / "female.toml"), character_settings()
     assert (female["total_mass"], female["sex"], female["units"]["typical_stature"]) == (62.0, "female", 1.65)
     assert female == default | {
@@ -197,15 +197,15 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
         "sex": "female",
         "units": default["units"] | {"typical_stature": 1.65},
     }
-    balance, plain = load_qp_settings("balance"), load_qp_settings()
-    assert balance.centroidal == plain.centroidal | {"com_weight": 30.0, "angular_weight": 300.0}
-    assert replace(balance, centroidal=plain.centroidal) == plain
-    assert plain.centroidal["com_weight"] == plain.centroidal["angular_weight"] == 0.0
-    simulation = load_simulation_settings("balance")
-    assert simulation == load_simulation_settings() | {"qp": "balance", "planner": "balance"}
+    paper, plain = load_qp_settings("paper"), load_qp_settings()
+    assert paper.centroidal == plain.centroidal | {"com_weight": 0.0, "angular_weight": 0.0}
+    assert replace(paper, centroidal=plain.centroidal) == plain
+    assert (plain.centroidal["com_weight"], plain.centroidal["angular_weight"]) == (30.0, 300.0)
+    simulation = load_simulation_settings("paper")
+    assert simulation == load_simulation_settings() | {"qp": "paper", "planner": "paper"}
     planner = load_planner_settings("default")
-    assert planner["capture_lateral"] == 0.0
-    assert load_planner_settings("balance") == planner | {"capture_lateral": 1.0, "step_deadband": 0.1}
+    assert (planner["capture_lateral"], planner["step_deadband"]) == (1.0, 0.1)
+    assert load_planner_settings("paper") == planner | {"capture_lateral": 0.0, "step_deadband": 0.05}
     mine = tmp_path / "mine.toml"
-    mine.write_text('based_on = "balance"\n[centroidal]\ncom_kp = 80.0\n')
-    assert load_qp_settings(mine).centroidal == balance.centroidal | {"com_kp": 80.0}
+    mine.write_text('based_on = "paper"\n[centroidal]\ncom_kp = 80.0\n')
+    assert load_qp_settings(mine).centroidal == paper.centroidal | {"com_kp": 80.0}

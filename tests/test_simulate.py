@@ -10,6 +10,7 @@ from conftest import MOCAP_DIR
 
 from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.scene_import import load_armature
+from foot_contact_physics.core.footstep_planner import load_planner_settings
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
 from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.procedural_walk import procedural_walk
@@ -181,9 +182,10 @@ def test_cancel_through_progress_leaves_no_result():
 
 
 def test_a_fall_is_undone_from_where_the_drift_began():
-    """The generated walk falls at its pivot turn without the planner: the state re-syncs where the
-    body began to drift (before the fall was seen) and no stored frame is as far off as a fall."""
-    cleaner = Cleaner(procedural_walk(seconds=6.0), CleanSettings(planner=None))
+    """The generated walk falls at its pivot turn without the planner and the default's balance
+    terms (`paper`): the state re-syncs where the body began to drift (before the fall was seen)
+    and no stored frame is as far off as a fall."""
+    cleaner = Cleaner(procedural_walk(seconds=6.0), CleanSettings(planner=None, simulation="paper"))
     sim, fall = cleaner.simulation, cleaner.simulation.settings["fall"]
     progress = []
     while not cleaner.done:
@@ -234,11 +236,14 @@ def test_the_result_blends_into_each_resync_on_the_manifold():
 
 
 def test_a_resync_does_not_jump_in_the_result():
-    """The straight generated walk pushed 60 N s sideways falls and is re-synced: the stored
-    simulation jumps onto the mocap there, the result's motion runs into it over `resync_blend`."""
+    """The straight generated walk pushed 60 N s sideways falls (`paper`: the default's balance
+    terms and capture steps off, so that the body is far from the mocap when it is re-synced) and is
+    re-synced: the stored simulation jumps onto the mocap there, the result's motion runs into it
+    over `resync_blend`."""
     motion = walk(None)
     frame = push_frame(motion)
-    cleaner = pushed(motion, "default", frame, 60.0 * direction(motion, frame, sideways=True))
+    impulse = 60.0 * direction(motion, frame, sideways=True)
+    cleaner = pushed(motion, "default", frame, impulse, simulation="paper")
     while not cleaner.done:
         cleaner.advance(50)
     result, raw = cleaner.result(), cleaner.simulation.result.q
@@ -258,7 +263,7 @@ def test_a_qp_preset_file_is_found_beside_the_simulation_preset(tmp_path, monkey
     """`qp = "mine.toml"` in a simulation preset file names the file in that preset's folder, from
     any working folder; a preset name or a full path stays as it is."""
     text = (PRESETS_DIR / "simulation" / "default.toml").read_text()
-    qp = (PRESETS_DIR / "qp" / "default.toml").read_text().replace("com_weight = 0.0", "com_weight = 7.0")
+    qp = (PRESETS_DIR / "qp" / "default.toml").read_text().replace("com_weight = 30.0", "com_weight = 7.0")
     (tmp_path / "presets").mkdir()
     (tmp_path / "presets" / "mine.toml").write_text(qp)
     for name, expected in (
@@ -272,4 +277,24 @@ def test_a_qp_preset_file_is_found_beside_the_simulation_preset(tmp_path, monkey
         settings = load_simulation_settings("presets/sim.toml")
         assert settings["qp"] == expected
         weight = load_qp_settings(settings["qp"]).centroidal["com_weight"]
-        assert weight == (0.0 if name == "default" else 7.0)
+        assert weight == (30.0 if name == "default" else 7.0)
+
+
+def test_a_qp_file_named_by_a_base_preset_is_found_beside_the_base(tmp_path):
+    """A simulation preset based on one in another folder inherits its `qp = "mine.toml"`, which
+    still names the file beside the base (not beside the preset that inherits it); a `planner`
+    file the derived preset sets itself is found beside it."""
+    studio, shot = tmp_path / "studio", tmp_path / "shot"
+    studio.mkdir(), shot.mkdir()
+    (studio / "mine.toml").write_text('based_on = "default"\n[centroidal]\ncom_weight = 7.0\n')
+    (studio / "sim.toml").write_text('based_on = "default"\nqp = "mine.toml"\n')
+    (shot / "plan.toml").write_text('based_on = "default"\ncapture_lateral = 0.5\n')
+    (shot / "sim.toml").write_text(
+        'based_on = "../studio/sim.toml"\nplanner = "plan.toml"\nstep_rate = 240.0\n'
+    )
+    settings = load_simulation_settings(shot / "sim.toml")
+    assert settings["qp"] == str((studio / "mine.toml").resolve())
+    assert settings["planner"] == str((shot / "plan.toml").resolve())
+    assert settings["step_rate"] == 240.0
+    assert load_qp_settings(settings["qp"]).centroidal["com_weight"] == 7.0
+    assert load_planner_settings(settings["planner"])["capture_lateral"] == 0.5

@@ -14,7 +14,6 @@ from bench_qp import run
 from foot_contact_physics.core.cones import friction_pyramid, velocity_cone_normals
 from foot_contact_physics.core.contact_cases import ContactPoint, build_layout, load_case
 from foot_contact_physics.core.integrate import semi_implicit_euler, substep_frame
-from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
 
 DT = 1.0 / 240.0
@@ -352,11 +351,12 @@ def _momentum_errors(stand: Stand, centroidal: dict) -> tuple[np.ndarray, np.nda
 
 
 def test_the_centroidal_terms_steer_the_momentum_and_keep_the_physics(stand):
-    """Off by default; on, the centre of mass's acceleration and the angular momentum's rate come
-    closer to their targets (the reference's, with feedback) the more they weigh, while every step
-    stays physical."""
-    assert load_qp_settings().centroidal["com_weight"] == 0.0
-    assert load_qp_settings().centroidal["angular_weight"] == 0.0
+    """On by default (com 30, angular 300), off in the paper's objective (presets/qp/paper.toml);
+    the centre of mass's acceleration and the angular momentum's rate come closer to their targets
+    (the reference's, with feedback) the more they weigh, while every step stays physical."""
+    default, paper = load_qp_settings().centroidal, load_qp_settings("paper").centroidal
+    assert (default["com_weight"], default["angular_weight"]) == (30.0, 300.0)
+    assert paper["com_weight"] == paper["angular_weight"] == 0.0
     com, ang = [], []
     for w in (0.0, 10.0, 100.0):
         com.append(_momentum_errors(stand, {**CENTROIDAL, "com_weight": w, "angular_weight": 0.0})[0].mean())
@@ -365,17 +365,14 @@ def test_the_centroidal_terms_steer_the_momentum_and_keep_the_physics(stand):
     assert ang[0] > ang[1] > ang[2] and ang[2] < 0.5 * ang[0], ang
 
 
-def test_heavy_balance_terms_keep_a_standing_body_standing(tmp_path):
-    """bench/bench_qp.py's 46-DOF humanoid, swaying on both feet, with the centre-of-mass term at
-    weight 30: every step is solved and physical, and the body stays where it stood. (The exact
-    polish once met nearly dependent rows here with a change of 28 000 rad/s^2 for misses of 1e-3,
-    and the body flew off; such a polish is now refused.)"""
-    text = (PRESETS_DIR / "qp" / "default.toml").read_text()
-    assert "com_weight = 0.0" in text
-    preset = tmp_path / "qp.toml"
-    preset.write_text(text.replace("com_weight = 0.0", "com_weight = 30.0"))
+def test_heavy_balance_terms_keep_a_standing_body_standing():
+    """bench/bench_qp.py's 46-DOF humanoid, swaying on both feet, with the default's balance terms
+    (the centre-of-mass term at weight 30): every step is solved and physical, and the body stays
+    where it stood. (The exact polish once met nearly dependent rows here with a change of 28 000
+    rad/s^2 for misses of 1e-3, and the body flew off; such a polish is now refused.)"""
+    assert load_qp_settings().centroidal["com_weight"] == 30.0
     steps = 600
-    r = run(steps, "case1", "condensed", 1 / 120, str(preset))
+    r = run(steps, "case1", "condensed", 1 / 120, "default")
     assert r["solved"] == steps and r["relaxed"] == 0
     assert r["eom"] < 1e-6
     assert r["viol"] < 0.01  # [m/s^2] cone rows within OSQP's accuracy where the polish is refused

@@ -111,9 +111,9 @@ def test_the_simulation_preset_field_suggests_the_shipped_presets(settings):
     assert "SUGGESTION" in field.keywords["search_options"]
     names = [name for name, _ in simulation_preset_candidates(settings, bpy.context, "")]
     assert names == sorted(p.stem for p in (PRESETS_DIR / "simulation").glob("*.toml"))
-    assert {"default", "balance"} <= set(names)
-    (balance,) = simulation_preset_candidates(settings, bpy.context, "BAL")
-    assert balance[0] == "balance" and "balance terms on" in balance[1]
+    assert {"default", "paper"} <= set(names)
+    (paper,) = simulation_preset_candidates(settings, bpy.context, "PAP")
+    assert paper[0] == "paper" and "The paper's method" in paper[1]
     assert simulation_preset_candidates(settings, bpy.context, "/no/such/preset.toml") == []
     settings.simulation_preset = "/my/presets/sim.toml"
     assert settings.simulation_preset == "/my/presets/sim.toml"
