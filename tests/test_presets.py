@@ -188,7 +188,8 @@ def test_a_bad_based_on_names_the_file(tmp_path, files, at, words):
 def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_path):
     """female.toml is the default character but for its mass, table and stature; the paper QP is
     the default without its two balance weights, the paper planner without its sideways capture
-    steps and with the 5 cm dead band, and the paper simulation names both. A user's file anywhere
+    steps and with the 5 cm dead band, and the paper simulation names both (and blends re-syncs
+    over 0.1 s). A user's file anywhere
     finds a shipped preset by name."""
     female, default = character_settings(path=PRESETS_DIR / "character" / "female.toml"), character_settings()
     assert (female["total_mass"], female["sex"], female["units"]["typical_stature"]) == (62.0, "female", 1.65)
@@ -202,7 +203,7 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     assert replace(paper, centroidal=plain.centroidal) == plain
     assert (plain.centroidal["com_weight"], plain.centroidal["angular_weight"]) == (30.0, 300.0)
     simulation = load_simulation_settings("paper")
-    assert simulation == load_simulation_settings() | {"qp": "paper", "planner": "paper"}
+    assert simulation == load_simulation_settings() | {"qp": "paper", "planner": "paper", "resync_blend": 0.1}
     planner = load_planner_settings("default")
     assert (planner["capture_lateral"], planner["step_deadband"]) == (1.0, 0.1)
     assert load_planner_settings("paper") == planner | {"capture_lateral": 0.0, "step_deadband": 0.05}
