@@ -35,7 +35,7 @@ import pinocchio as pin
 from .character import Character
 from .ipc import GRAVITY, IPC, LQRWeights, com_of, com_velocity_of, desired_velocities, state_from_com
 from .leg_ik import LegIK
-from .presets import Field, load_preset, preset_path
+from .presets import Field, load_named
 from .reference import Reference
 
 SIDES = ("left", "right")
@@ -78,7 +78,7 @@ PLANNER_SCHEMA = {
 
 def load_planner_settings(name_or_path: str | Path = "default") -> dict:
     """presets/planner/<name>.toml (or a TOML path), checked."""
-    return load_preset(preset_path("planner", name_or_path), PLANNER_SCHEMA, "planner")
+    return load_named("planner", name_or_path, PLANNER_SCHEMA)
 
 
 @dataclass

@@ -61,6 +61,13 @@ def load_preset(
     return check_preset(_layered(path, kind, (), file_keys), schema, str(path))
 
 
+def load_named(
+    kind: str, name_or_path: str | Path, schema: dict[str, Any], file_keys: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """The preset presets/<kind>/<name>.toml, or the .toml file given, read and checked (`load_preset`)."""
+    return load_preset(preset_path(kind, name_or_path), schema, kind, file_keys)
+
+
 def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     """`over` laid over `base`: nested tables merged key by key, any other value replaced."""
     out = dict(base)

@@ -28,7 +28,7 @@ from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layou
 from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
 from .point_kinematics import body_placements, point_tracks, transform_points
-from .presets import Field, load_preset, preset_path
+from .presets import Field, load_named
 from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
 
@@ -64,8 +64,7 @@ def load_simulation_settings(name_or_path: str | Path = "default") -> dict:
     """presets/simulation/<name>.toml (or a TOML path), checked. A `qp` or `planner` that names a
     .toml file by a relative path is taken relative to the folder of the preset that sets it (this
     one or a `based_on` base; returned as a full path)."""
-    path = preset_path("simulation", name_or_path)
-    return load_preset(path, SIMULATION_SCHEMA, "simulation", file_keys=("qp", "planner"))
+    return load_named("simulation", name_or_path, SIMULATION_SCHEMA, file_keys=("qp", "planner"))
 
 
 def contact_points(character: Character) -> list[ContactPoint]:

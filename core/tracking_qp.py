@@ -31,7 +31,7 @@ from scipy.linalg import lapack
 from .contact_cases import ContactLayout
 from .contact_constraints import FootContacts, ForceLimits
 from .point_kinematics import PointKinematics, support_columns
-from .presets import Field, load_preset, preset_path
+from .presets import Field, load_named
 from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
@@ -107,8 +107,7 @@ class QPSettings:
 
 def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
     """Load presets/qp/<name>.toml (or a TOML path) and check it against the schema."""
-    path = preset_path("qp", name_or_path)
-    d = load_preset(path, QP_SCHEMA, "qp")
+    d = load_named("qp", name_or_path, QP_SCHEMA)
     tr, ee, fo = d["tracking"], d["end_effectors"], d["forces"]
     return QPSettings(
         form=d["form"],
