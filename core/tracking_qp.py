@@ -281,8 +281,9 @@ class TrackingQP:
         self._cone = slice(self.n_eom, self.n_eom + c.n_rows)
         self._force = slice(self.n_eom + c.n_rows, self.n_eom + c.n_rows + c.n_lambda)
         self._lam = slice(nv, nv + c.n_lambda)
-        self._y_rows = {name: self.r_y[3 * i] + np.arange(3) for i, name in enumerate(self._momenta)}
-        self._y_cols = {name: self.c_y[3 * i] + np.arange(3) for i, name in enumerate(self._momenta)}
+        # per balance term its 3 rows of A and 3 columns (y)
+        self._y_rows = {name: slice(r, r + 3) for name, r in zip(self._momenta, self.r_y[::3], strict=True)}
+        self._y_cols = {name: slice(j, j + 3) for name, j in zip(self._momenta, self.c_y[::3], strict=True)}
 
     # --- a step in stages (public so that the benchmark can time them) -------------------------
 
@@ -371,18 +372,16 @@ class TrackingQP:
         pin.centerOfMass(m, d, level.VELOCITY, False)  # compute_terms ran the kinematics at (q, v)
         pin.centerOfMass(m, dr, level.ACCELERATION, False)  # assemble ran them at the reference's
         if "com" in self._y_rows:
-            rows = self._y_rows["com"]
-            np.multiply(c.gen_dirs.T, k, out=A[rows[0] : rows[-1] + 1, lam])  # sum f / m of x
+            np.multiply(c.gen_dirs.T, k, out=A[self._y_rows["com"], lam])  # sum f / m of x
             want = (
                 dr.acom[0] + ce["com_kp"] * (dr.com[0] - d.com[0]) + ce["com_kd"] * (dr.vcom[0] - d.vcom[0])
             )
             want -= m.gravity.linear
             self.q[self._y_cols["com"]] = want * -ce["com_weight"]
         if "angular" in self._y_rows:
-            rows = self._y_rows["angular"]
             arm = self.kin.position[c.gen_point] - d.com[0]  # (n_lambda, 3)
             u = c.gen_dirs
-            out = A[rows[0] : rows[-1] + 1, lam]  # torque about the COM / m of x: (arm x u)^T k
+            out = A[self._y_rows["angular"], lam]  # torque about the COM / m of x: (arm x u)^T k
             np.multiply(arm[:, 1], u[:, 2], out=out[0])
             out[0] -= arm[:, 2] * u[:, 1]
             np.multiply(arm[:, 2], u[:, 0], out=out[1])

@@ -365,6 +365,18 @@ def test_the_centroidal_terms_steer_the_momentum_and_keep_the_physics(stand):
     assert ang[0] > ang[1] > ang[2] and ang[2] < 0.5 * ang[0], ang
 
 
+def test_the_balance_terms_leave_the_cost_matrix_sparse(stand):
+    """The terms are costs on 3 variables each, tied to the forces by rows of A (y = R lambda), so
+    P gains only their diagonal where costs on the forces themselves made its lambda block dense
+    (a step 0.54 -> 0.47-0.51 ms in bench/bench_qp.py); A gains the 6 rows."""
+    off = stand.qp(centroidal={**CENTROIDAL, "com_weight": 0.0, "angular_weight": 0.0})
+    on = stand.qp(centroidal={**CENTROIDAL, "com_weight": 30.0, "angular_weight": 300.0})
+    n_lambda = on.contacts.n_lambda
+    assert (on.n, on.m) == (off.n + 6, off.m + 6)
+    assert on.P_pattern.nnz == off.P_pattern.nnz + 6
+    assert on.A_pattern.nnz == off.A_pattern.nnz + 6 * (n_lambda + 1)
+
+
 def test_heavy_balance_terms_keep_a_standing_body_standing():
     """bench/bench_qp.py's 46-DOF humanoid, swaying on both feet, with the default's balance terms
     (the centre-of-mass term at weight 30): every step is solved and physical, and the body stays
