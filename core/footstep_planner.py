@@ -11,8 +11,8 @@ deviates; world horizontal [m, m/s]) is rolled out over a short horizon under th
 - a swinging foot lands where the cart is predicted to be at its touchdown, shifted from the mocap's
   footprint by the cart's predicted deviation (small ones left to the tracking, large ones clamped
   to `max_step_shift`; across the facing direction moved by `capture_lateral` of the way towards the
-  predicted capture point's, 0 by default); the shift blends in over the swing, and the foot is kept
-  off the floor;
+  predicted capture point's: all of it by default, none in presets/planner/paper.toml); the shift
+  blends in over the swing, and the foot is kept off the floor;
 - a planted foot stays where it touched down: the slower of its toe and heel points in the mocap
   (the pivot) is held in place while the mocap's foot turns about it, so skating is removed from
   the reference;
