@@ -112,6 +112,7 @@ class CleanResult:
                 {"touchdown": int(r.touchdown + offset), "side": r.side, "frames": int(r.frames)}
                 for r in self.retimed
             ],
+            "com_path": sim.com_path_status,  # the COM term's supported path: OSQP's status, or "off"
             "max_eom_residual": float(sim.eom_residual.max()),
             "max_cone_violation": float(sim.cone_violation.max()),
             "mean_iterations_per_frame": float(sim.iterations.mean()),

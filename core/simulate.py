@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from .character import Character
+from .com_path import supported_com_path
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
 from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
@@ -132,6 +133,10 @@ class SimulationResult:
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
     pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
     passed: list[int] = field(default_factory=list)  # frames not simulated (the reference passes through)
+    # the COM term's target path (F, 2) [m, world] (core/com_path.py) and OSQP's status for it
+    # ("off": the term tracks the mocap's COM, or there is no COM term)
+    com_path: np.ndarray | None = None
+    com_path_status: str = "off"
     substeps: int = 0  # QP steps per frame of the last frame simulated (step_rate and fps decide it)
 
 
@@ -191,6 +196,7 @@ class Simulation:
             self._com_ref = planner.com
         else:
             self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
+        self._com_offset = self._supported_com_offset()
         self._fallen_for = 0
         self._onset: int | None = None  # first frame of the current drift away from the reference
         self._restarted = 0  # the frame the state last started from the reference
@@ -234,6 +240,8 @@ class Simulation:
             v_ref = (1 - s) * v_a + s * v_b
             a_ref = (1 - s) * ref.a[f] + s * ref.a[last]
             active = self.active[f] | self._touching(self.q)
+            if self._com_offset is not None:
+                np.add((1 - s) * self._com_offset[f], s * self._com_offset[last], out=self.qp.com_offset)
             step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, active, dt)
             r.iterations[f] += step.iterations
             if step.solved:  # an unsolved step is not integrated: the state re-syncs instead
@@ -269,6 +277,32 @@ class Simulation:
         wrench = np.concatenate([np.asarray(impulse, dtype=float), np.zeros(3)])
         self.v = self.v + pin.computeMinverse(m, d, self.q) @ (jac.T @ wrench)
         self.result.pushes.append(self.frame)
+
+    def _supported_com_offset(self) -> np.ndarray | None:
+        """(F, 3, 3) per frame the COM term's target minus the reference's COM (position [m],
+        velocity [m/s], acceleration [m/s^2]; world): the path of core/com_path.py over the mocap's
+        schedule and contact points. None when the QP has no COM term or tracks the mocap's COM."""
+        ce, layout, ref = self.qp.settings.centroidal, self.layout, self.reference
+        if ce["com_weight"] <= 0 or not ce["supported_com"]:
+            return None
+        force = layout.force_points
+        points = point_trajectories(self.model, ref.q, tuple(layout.points[i] for i in force))
+        path, status = supported_com_path(
+            self._com_ref,
+            points,
+            self.active[:, force],
+            ref.fps,
+            self.character.ground_height,
+            ce["support_margin"],
+            ce["com_accel_weight"],
+        )
+        self.result.com_path, self.result.com_path_status = path, status
+        offset = np.zeros((ref.n_frames, 3, 3))
+        offset[:, 0, :2] = path - self._com_ref[:, :2]
+        if ref.n_frames > 1:
+            offset[:, 1] = np.gradient(offset[:, 0], axis=0) * ref.fps
+            offset[:, 2] = np.gradient(offset[:, 1], axis=0) * ref.fps
+        return offset
 
     def _touching(self, q: np.ndarray) -> np.ndarray:
         """(P,) points at or below the ground (within the case's touch tolerance): a foot that the

@@ -66,6 +66,9 @@ QP_SCHEMA = {
         "com_kd": Field(float, low=0.0),
         "angular_weight": Field(float, low=0.0),
         "angular_kd": Field(float, low=0.0),
+        "supported_com": Field(bool),
+        "support_margin": Field(float, low=0.0, high=0.2),
+        "com_accel_weight": Field(float, low=0.0),
     },
     "solver": {
         "eps_abs": Field(float, low=1e-12, high=1.0),
@@ -102,7 +105,9 @@ class QPSettings:
     margin: float  # [m/s^2, rad/s^2] cone rows and joint bounds are tightened by this in the QP
     limits: ForceLimits
     solver: SolverSettings
-    centroidal: dict[str, float]  # com_weight, com_kp [1/s^2], com_kd [1/s], angular_weight, angular_kd [1/s]
+    # com_weight, com_kp [1/s^2], com_kd [1/s], angular_weight, angular_kd [1/s], and the COM target's
+    # path: supported_com, support_margin [m], com_accel_weight [s^4] (see core/com_path.py)
+    centroidal: dict
 
 
 def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
@@ -199,6 +204,9 @@ class TrackingQP:
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
         self.solver = QPSolver(settings.solver)
+        # (3, 3) world offsets [m, m/s, m/s^2] of the COM term's target from the reference's COM
+        # position, velocity and acceleration (rows); the simulation sets them every step
+        self.com_offset = np.zeros((3, 3))
 
     def _layout_problem(self) -> None:
         """Sizes, row and column blocks, fixed patterns, constant entries."""
@@ -361,7 +369,8 @@ class TrackingQP:
     def _centroidal_terms(self) -> None:
         """Costs on the centre of mass's acceleration and the angular momentum's rate, both linear in
         the contact forces (Newton and Euler for the whole body, world frame, per unit mass):
-        com_weight/2 |sum f / m + g - a_d|^2, a_d = a_r + com_kp (c_r - c) + com_kd (cdot_r - cdot);
+        com_weight/2 |sum f / m + g - a_d|^2, a_d = a_r + com_kp (c_r - c) + com_kd (cdot_r - cdot),
+        the reference's COM moved by `com_offset` (a path its support can carry, set per step);
         angular_weight/2 |sum (p - c) x f / m - r_d|^2, r_d = (Ldot_r + angular_kd (L_r - L)) / m,
         L about the centre of mass. Each is a cost on 3 variables y and 3 rows y = R lambda of A.
         They let the body keep its balance against the joints' tracking (the reference's momentum is
@@ -373,9 +382,10 @@ class TrackingQP:
         pin.centerOfMass(m, dr, level.ACCELERATION, False)  # assemble ran them at the reference's
         if "com" in self._y_rows:
             np.multiply(c.gen_dirs.T, k, out=A[self._y_rows["com"], lam])  # sum f / m of x
-            want = (
-                dr.acom[0] + ce["com_kp"] * (dr.com[0] - d.com[0]) + ce["com_kd"] * (dr.vcom[0] - d.vcom[0])
-            )
+            off = self.com_offset
+            want = dr.acom[0] + off[2]
+            want += ce["com_kp"] * (dr.com[0] + off[0] - d.com[0])
+            want += ce["com_kd"] * (dr.vcom[0] + off[1] - d.vcom[0])
             want -= m.gravity.linear
             self.q[self._y_cols["com"]] = want * -ce["com_weight"]
         if "angular" in self._y_rows:

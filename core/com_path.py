@@ -1,0 +1,106 @@
+"""A centre-of-mass path that the reference's support can carry: the mocap's, moved as little as it
+takes for its zero-moment point to stay inside the feet that are down.
+
+Mocap is not physically consistent: over the shared clips the reference's ZMP lies more than 3 cm
+outside the polygon of its contact points in 30-60 % of the frames, so a COM term that tracks the
+mocap's centre of mass asks the contacts for a moment they cannot make, and the body leans off its
+feet. This is the target the QP's COM term tracks instead (preprocessing, once per clip).
+
+World frame, metres, z up. Per frame k the linear inverted pendulum's ZMP of a horizontal COM path
+c (F, 2), with the reference's height h_k above the ground and vertical acceleration z''_k:
+
+    p_k = c_k - beta_k c''_k,    beta_k = h_k / (g + z''_k),    c''_k = (c_k+1 - 2 c_k + c_k-1) fps^2
+
+(the rotational inertia's moment is left out). The path minimises
+
+    sum_k |c_k - r_k|^2 + accel_weight |c''_k - r''_k|^2      (r: the reference's COM)
+
+subject to, in every frame with a point down and its two neighbours, p_k inside the convex hull of
+the reference's active contact points shrunk by `margin` (each edge moves inward by the margin, or
+by half the room to the hull's centre where it is narrower). One sparse QP over the clip (OSQP):
+2F variables, one row per hull edge and frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import ConvexHull, QhullError
+
+from .qp_solver import QPSolver, SolverSettings
+
+GRAVITY = 9.81  # [m/s^2]
+_PAD = 0.01  # [m] a lone point or a line of points stands for a square this big around each point
+_MIN_SUPPORT = 0.2  # g + z'' is at least this much of g: a frame in free fall has no ZMP to speak of
+_SOLVER = SolverSettings(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000, polish=True, check_termination=25)
+
+
+def support_edges(points: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """(normals (E, 2), offsets (E,)): the hull of `points` (K, 2) [m] as {p: normals p <= offsets},
+    each edge moved inward by `margin` [m] (at most half the way to the hull's centre)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    try:
+        hull = ConvexHull(pts)
+    except (QhullError, ValueError):  # one point, or points on a line
+        square = _PAD * np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+        pts = (pts[:, None, :] + square).reshape(-1, 2)
+        hull = ConvexHull(pts)
+    normals, offsets = hull.equations[:, :2], -hull.equations[:, 2]
+    room = offsets - normals @ pts[hull.vertices].mean(axis=0)
+    return normals, offsets - np.minimum(margin, 0.5 * room)
+
+
+def supported_com_path(
+    com: np.ndarray,
+    points: np.ndarray,
+    active: np.ndarray,
+    fps: float,
+    ground: float,
+    margin: float,
+    accel_weight: float,
+) -> tuple[np.ndarray, str]:
+    """(F, 2) horizontal COM path [m, world] near the reference COM `com` (F, 3) whose ZMP stays in
+    the support: `points` (F, P, 3) the reference's contact points, `active` (F, P) which are down,
+    `margin` [m] inside the hull, `accel_weight` [s^4] of the acceleration error against the
+    position error. Frames without a point down (flight) and the two end frames are unconstrained.
+    Also OSQP's status: a path it did not solve is the mocap's own (so the caller can report it)."""
+    com = np.asarray(com, dtype=float)
+    n = len(com)
+    if n < 3:
+        return com[:, :2].copy(), "too short"
+    dt2 = fps**2
+    z_acc = np.gradient(np.gradient(com[:, 2])) * dt2
+    beta = (com[:, 2] - ground) / np.maximum(GRAVITY + z_acc, _MIN_SUPPORT * GRAVITY)
+    second = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(n - 2, n)) * dt2  # c'' of frames 1..n-2
+    rows, cols, vals, upper = [], [], [], []
+    count = 0
+    for k in np.flatnonzero(active[1:-1].any(axis=1)) + 1:
+        normals, offsets = support_edges(points[k, active[k], :2], margin)
+        e = len(offsets)
+        # p_k along a normal: sum over axes of normal_x (c_k - beta (c_k+1 - 2 c_k + c_k-1) fps^2)
+        weights = np.array([-beta[k] * dt2, 1.0 + 2.0 * beta[k] * dt2, -beta[k] * dt2])
+        frames = np.array([k - 1, k, k + 1])
+        for axis in (0, 1):
+            rows.append(np.repeat(count + np.arange(e), 3))
+            cols.append(np.tile(axis * n + frames, e))
+            vals.append((normals[:, axis, None] * weights).ravel())
+        upper.append(offsets)
+        count += e
+    a = sp.csc_matrix(
+        (np.concatenate(vals or [[]]), (np.concatenate(rows or [[]]), np.concatenate(cols or [[]]))),
+        shape=(count, 2 * n),
+    )
+    h = (sp.eye(n) + accel_weight * (second.T @ second)).tocsc()
+    target = com[:, :2]
+    solver = QPSolver(_SOLVER)
+    solver.setup(
+        sp.triu(sp.block_diag([h, h]), format="csc"),
+        -np.concatenate([h @ target[:, 0], h @ target[:, 1]]),
+        a,
+        np.full(count, -np.inf),
+        np.concatenate(upper or [[]]),
+    )
+    result = solver.solve()
+    if not result.solved:
+        return target.copy(), result.status
+    return np.column_stack([result.x[:n], result.x[n:]]), result.status
