@@ -5,7 +5,8 @@
 Every measurement runs in its own process (so `ru_maxrss` is that clean's peak memory) with
 OMP_NUM_THREADS=1 and OPENBLAS_NUM_THREADS=1 set before numpy is imported, one after the other.
 Stages: import (`load_armature`), read (`read_motion`), model (rig, character, reference), schedule
-(contact detection, QP setup), simulate, pose (configurations back to bone poses), metrics (before
+(contact detection), planner (the balance planner's preprocessing, the QP's setup and the supported
+centre-of-mass path), simulate, pose (configurations back to bone poses), metrics (before
 and after), bake (`write_action`), export (`export_bvh` in the source's layout). The real-time
 factor is the clip's duration over the wall time of import through bake (metrics and export
 excluded: a user in Blender pays neither). Steps per second: QP steps ((frames - 1) * substeps, the
@@ -41,8 +42,8 @@ import time
 from pathlib import Path
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-STAGES = ("import", "read", "model", "schedule", "simulate", "pose", "metrics", "bake", "export")
-CLEAN_STAGES = ("import", "read", "model", "schedule", "simulate", "pose", "bake")
+STAGES = ("import", "read", "model", "schedule", "planner", "simulate", "pose", "metrics", "bake", "export")
+CLEAN_STAGES = ("import", "read", "model", "schedule", "planner", "simulate", "pose", "bake")
 
 
 def looped(motion, loops: int):
@@ -111,7 +112,7 @@ def measure(clip: Path, loops: int, case: str) -> dict:
         cleaner.advance(10)
     simulate_cpu = time.process_time() - cpu
     result = cleaner.result()
-    for stage in ("model", "schedule", "simulate", "pose"):
+    for stage in ("model", "schedule", "planner", "simulate", "pose"):
         seconds[stage] = result.seconds[stage]
     t = clock()
     result.metrics()

@@ -81,6 +81,40 @@ def test_flight_frames_are_not_constrained():
     assert np.abs(path - com[:, :2]).max() < 1e-5
 
 
+def test_a_long_clip_far_from_the_origin_gets_the_same_path_in_windows():
+    """40 s (three QP windows) of standing off the foot, 500 m from the world's origin: the path is
+    the one at the origin moved there, its ZMP on the foot in every frame, across the windows'
+    joins too, and it does not jump where one window hands over to the next."""
+    com, points, active = standing([0.2, 0.0], frames=1200)
+    near, status = supported_com_path(com, points, active, FPS, 0.0, MARGIN, 1e-3)
+    far_away = np.array([500.0, -300.0, 0.0])
+    far, far_status = supported_com_path(com + far_away, points + far_away, active, FPS, 0.0, MARGIN, 1e-3)
+    assert status == far_status == "solved"
+    assert np.abs(far - far_away[:2] - near).max() < 1e-4
+    depth = np.array([inside_by(p, FOOT) for p in lipm_zmp(near, com)])
+    # a window's free end leans its last frames out a little, so a state it hands over may be one
+    # the margin cannot hold (its COM past the edge, moving out): there the ZMP stays on the plate
+    assert depth.min() >= 0.0  # measured 7 mm inside after the first join
+    assert (depth >= MARGIN - 1e-4).mean() > 0.95
+    assert np.abs(np.diff(near[50:-50], axis=0)).max() < 1e-3  # [m a frame]: held still, no seam
+
+
+def test_a_jump_in_the_mocap_starts_a_new_path():
+    """A loop's seam: the mocap (body and foot) jumps 1 m back between two frames. The path jumps
+    with it (no body could follow a smoothed one) and is the same on both sides as for either part
+    alone."""
+    com, points, active = standing([0.0, 0.0], frames=120)
+    com[:, 0] = np.linspace(0.0, 1.2, 120)  # walking at 0.3 m/s over its moving foot
+    points[:, :, 0] += com[:, :1]
+    com[60:, 0] -= 1.0
+    points[60:, :, 0] -= 1.0
+    path, status = supported_com_path(com, points, active, FPS, 0.0, MARGIN, 1e-3)
+    assert status == "solved"
+    assert path[59, 0] - path[60, 0] > 0.95
+    second, _ = supported_com_path(com[60:], points[60:], active[60:], FPS, 0.0, MARGIN, 1e-3)
+    assert np.abs(path[60:] - second).max() < 1e-5
+
+
 @pytest.fixture(scope="module")
 def kick():
     path = MOCAP_DIR / "bandai_1_kick_normal_001.bvh"
