@@ -98,6 +98,7 @@ def test_recoveries_are_recorded_in_the_report(simulated):
     assert all(any(f <= c + 1 for c in causes) for f in sim.resynced)
     assert report["frames"] == 60
     assert report["substeps_per_frame"] == {30: 4, 60: 2}[round(report["fps"])]  # 120 Hz
+    assert report["com_path"] == "solved"  # the COM term's supported path (core/com_path.py)
 
 
 @pytest.mark.parametrize(("fps", "substeps"), [(30, 8), (60, 4), (120, 2), (24, 10), (25, 10), (240, 1)])
