@@ -169,6 +169,7 @@ class Cleaner:
             simulation,
             planner,
             passive=np.isin(np.arange(clip.n_frames) + clip.frame_start, self.floor),
+            positions=positions,
         )
         self.seconds["planner"] = time.perf_counter() - started
         self.seconds["simulate"] = 0.0

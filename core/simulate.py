@@ -142,6 +142,8 @@ class SimulationResult:
 
 class Simulation:
     """Simulate `reference` with contacts `active` (F, P) over the layout's points, frame by frame.
+    `positions` (F, P, 3): those points' world positions along the reference [m], when the caller
+    has them already (the contact schedule is made from them); None: computed here.
 
     Call `advance(n)` until `done`; it is resumable so that a UI can run it in chunks and cancel.
     """
@@ -155,6 +157,7 @@ class Simulation:
         settings: dict | None = None,
         planner: BalancePlanner | None = None,
         passive: np.ndarray | None = None,
+        positions: np.ndarray | None = None,
     ) -> None:
         self.settings = settings or load_simulation_settings()
         self.planner = planner
@@ -196,7 +199,7 @@ class Simulation:
             self._com_ref = planner.com
         else:
             self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
-        self._com_offset = self._supported_com_offset()
+        self._com_offset = self._supported_com_offset(positions)
         self._fallen_for = 0
         self._onset: int | None = None  # first frame of the current drift away from the reference
         self._restarted = 0  # the frame the state last started from the reference
@@ -278,7 +281,7 @@ class Simulation:
         self.v = self.v + pin.computeMinverse(m, d, self.q) @ (jac.T @ wrench)
         self.result.pushes.append(self.frame)
 
-    def _supported_com_offset(self) -> np.ndarray | None:
+    def _supported_com_offset(self, positions: np.ndarray | None) -> np.ndarray | None:
         """(F, 3, 3) per frame the COM term's target minus the reference's COM (position [m],
         velocity [m/s], acceleration [m/s^2]; world): the path of core/com_path.py over the mocap's
         schedule and contact points. None when the QP has no COM term or tracks the mocap's COM."""
@@ -286,7 +289,10 @@ class Simulation:
         if ce["com_weight"] <= 0 or not ce["supported_com"]:
             return None
         force = layout.force_points
-        points = point_trajectories(self.model, ref.q, tuple(layout.points[i] for i in force))
+        if positions is None:
+            points = point_trajectories(self.model, ref.q, tuple(layout.points[i] for i in force))
+        else:
+            points = positions[:, force]
         path, status = supported_com_path(
             self._com_ref,
             points,
