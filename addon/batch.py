@@ -534,8 +534,8 @@ def _summary(r: dict) -> str:
     notes = r.get("input", {}).get("notes", [])
     return (
         f"{r['frames']} frames, {r['case']}; {changes}; {len(r['resynced_frames'])} re-synced "
-        f"({len(r['fall_frames'])} falls), {r['seconds']['total']:.1f} s"
-        + "".join(f"; note: {note}" for note in notes)
+        f"({len(r['fall_frames'])} falls, {len(r['end_drift_frames'])} at the end), "
+        f"{r['seconds']['total']:.1f} s" + "".join(f"; note: {note}" for note in notes)
     )
 
 

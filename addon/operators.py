@@ -170,9 +170,11 @@ def report_line(name: str, r: Mapping) -> str:
     recovered: re-synced to the mocap (after a fall or a step the QP could not solve) or solved with
     constraints relaxed."""
     frames = {key: list(r.get(f"{key}_frames", ())) for key in ("resynced", "failed", "relaxed")}
+    ends = r.get("end_drifts", 0)  # a drift still going at the last frame, undone (fall.at_end)
     recovered = [
         f"{r['resynced']} re-synced{frame_list(frames['resynced'])} ({r['falls']} falls, "
-        f"{r.get('failed', 0)} failed solves{frame_list(frames['failed'])})"
+        + (f"{ends} drift undone at the end, " if ends else "")
+        + f"{r.get('failed', 0)} failed solves{frame_list(frames['failed'])})"
     ]
     blended = list(r.get("blended_frames", ()))
     if blended:  # the motion runs smoothly into each re-sync: these frames are not simulated as they are
@@ -282,11 +284,13 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         "seconds": seconds,
         "resynced": len(report["resynced_frames"]),
         "falls": len(report["fall_frames"]),
+        "end_drifts": len(report["end_drift_frames"]),
         "failed": len(report["failed_frames"]),
         "relaxed": len(report["relaxed_frames"]),
         "resynced_frames": report["resynced_frames"],
         "blended_frames": report["blended_frames"],
         "fall_frames": report["fall_frames"],
+        "end_drift_frames": report["end_drift_frames"],
         "failed_frames": report["failed_frames"],
         "relaxed_frames": sorted(int(f) for f in report["relaxed_frames"]),
         "floor_frames": report["floor_frames"],

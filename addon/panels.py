@@ -199,7 +199,8 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
         r = shown_result(context.active_object)[REPORT_KEY]
         column = self.layout.column(align=True)
         column.label(text=f"Frames {r['first']}-{r['last']}, {r['case']}, {r['seconds']:.1f} s")
-        column.label(text=f"Re-synced {r['resynced']} (falls {r['falls']}, failed {r['failed']})")
+        ends = f", at the end {r['end_drifts']}" if r.get("end_drifts") else ""
+        column.label(text=f"Re-synced {r['resynced']} (falls {r['falls']}{ends}, failed {r['failed']})")
         if r.get("relaxed"):
             column.label(text=f"Relaxed constraints on {r['relaxed']} frames")
         column.label(text=f"Skate {r['skate_before']:.1f} -> {r['skate_after']:.1f} mm")

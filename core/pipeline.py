@@ -105,6 +105,8 @@ class CleanResult:
             "resynced_frames": [int(f + offset) for f in sim.resynced],
             "blended_frames": [int(f + offset) for f in self.blended],
             "fall_frames": [int(f + offset) for f in sim.falls],
+            # the last frame, when what was still going there was undone (simulation fall.at_end)
+            "end_drift_frames": [int(f + offset) for f in sim.end_drifts],
             "failed_frames": [int(f + offset) for f in sim.failed],
             "floor_frames": [int(f + offset) for f in sim.passed],
             "relaxed_frames": {str(f + offset): groups for f, groups in sim.relaxed.items()},

@@ -9,9 +9,12 @@ are never silent: a step the QP cannot solve even relaxed, or a fall (centre of 
 too far from the tracked root for some frames), re-syncs the state to the reference, and every such
 frame is recorded in the result. Both rewind: the state re-syncs at the frame where the body began
 to drift away (the onset, else at the next frame) and the frames after it are simulated again, so
-that the result holds no falling poses; a drift still going at the clip's last frame counts as a
-fall there. Passive frames (lying on the floor) are not simulated: the reference passes through and
-the state starts again from it.
+that the result holds no falling poses. At the clip's last frame no later frame can show whether a
+drift recovers: with the fall setting `at_end = "drift"` one past the onset limits is undone the same
+way (the result ends on the reference's path), with "fall" only one that has crossed a fall limit
+(the result keeps the simulated ending); either is recorded apart from the falls. Passive frames
+(lying on the floor) are not simulated: the reference passes through and the state starts again
+from it.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ SIMULATION_SCHEMA = {
         "frames": Field(int, low=1),
         "onset_height": Field(float, low=0.0),
         "onset_distance": Field(float, low=0.0),
+        "at_end": Field(str, choices=("drift", "fall")),
     },
     "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
     "resync_blend": Field(float, low=0.0),
@@ -129,6 +133,8 @@ class SimulationResult:
     cone_violation: np.ndarray  # (F,) largest velocity-cone shortfall [m/s^2] (<= 0 when met)
     resynced: list[int] = field(default_factory=list)  # frames whose state was reset to the reference
     falls: list[int] = field(default_factory=list)  # fall seen here; re-synced at its onset or the next frame
+    # the last frame, when a drift (or a fall short of `frames`) still going there was undone (fall.at_end)
+    end_drifts: list[int] = field(default_factory=list)
     failed: list[int] = field(default_factory=list)  # frames with a step the QP could not solve
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
     pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
@@ -262,10 +268,9 @@ class Simulation:
                 self._rewind(self._restart_frame(last))
                 return
             self.q, self.v = semi_implicit_euler(self.model, self.q, self.v, step.qdd, dt)
-        # a drift still going when the clip ends is undone like a fall: no later frame can show
-        # whether it recovers, and the result would end on it
-        if self._fallen(last, q_b) or (f == last and self._onset is not None):
-            r.falls.append(f)
+        fallen = self._fallen(last, q_b)
+        if fallen or (f == last and self._drifting_at_end()):
+            (r.falls if fallen else r.end_drifts).append(f)
             self._rewind(self._restart_frame(last))
             return
         self.frame += 1
@@ -331,6 +336,13 @@ class Simulation:
             self._onset = f
         self._fallen_for = self._fallen_for + 1 if (sink > fall["height"] or away > fall["distance"]) else 0
         return self._fallen_for >= fall["frames"]
+
+    def _drifting_at_end(self) -> bool:
+        """At the clip's last frame (after `_fallen`), whether to undo what is still going there: a
+        drift past the onset limits (`at_end = "drift"`), or only a fall limit crossed ("fall")."""
+        if self.settings["fall"]["at_end"] == "drift":
+            return self._onset is not None
+        return self._fallen_for > 0
 
     def _restart_frame(self, last: int) -> int:
         """Where to re-sync after a fall or a failed step: at the drift's onset, unless the drift

@@ -393,7 +393,8 @@ def test_a_malformed_simulation_preset_names_the_key(walk, capfd, tmp_path):
 
 def recovered(obj: bpy.types.Object) -> dict:
     report = physics_of(obj)["foot_contact_report"]
-    return {key: list(report[f"{key}_frames"]) for key in ("resynced", "fall", "failed", "relaxed")}
+    keys = ("resynced", "fall", "end_drift", "failed", "relaxed")
+    return {key: list(report[f"{key}_frames"]) for key in keys}
 
 
 def test_both_feet_forced_off_the_ground_falls_and_is_recovered(walk, capfd):
@@ -405,7 +406,8 @@ def test_both_feet_forced_off_the_ground_falls_and_is_recovered(walk, capfd):
     line = info_line(capfd)
     frames = recovered(walk)
     # it fell and was put back: each fall re-synced where the drift began, before the fall was seen
-    assert frames["fall"] and len(frames["resynced"]) == len(frames["fall"]) + len(frames["failed"])
+    causes = len(frames["fall"]) + len(frames["end_drift"]) + len(frames["failed"])
+    assert frames["fall"] and len(frames["resynced"]) == causes
     assert all(any(r <= f + 1 for r in frames["resynced"]) for f in frames["fall"])
     listed = ", ".join(str(f) for f in frames["resynced"])
     assert f"{len(frames['resynced'])} re-synced at {listed} ({len(frames['fall'])} falls" in line

@@ -91,9 +91,9 @@ def test_recoveries_are_recorded_in_the_report(simulated):
     report = result.report()
     sim = result.simulation
     assert report["resynced_frames"] == [f + result.motion.frame_start for f in sim.resynced]
-    # a re-sync is caused by a fall or a failed step at most one frame before it (a fall rewinds
-    # to the frame where the drift began, which may be many frames before it)
-    causes = sorted(sim.falls + sim.failed)
+    # a re-sync is caused by a fall, a drift undone at the end or a failed step at most one frame
+    # before it (a fall rewinds to the frame where the drift began, which may be many frames before it)
+    causes = sorted(sim.falls + sim.end_drifts + sim.failed)
     assert len(sim.resynced) <= len(causes)
     assert all(any(f <= c + 1 for c in causes) for f in sim.resynced)
     assert report["frames"] == 60
@@ -195,29 +195,58 @@ def test_a_fall_is_undone_from_where_the_drift_began():
     result = sim.result
     assert result.falls  # the test needs a fall
     assert np.all(np.diff(progress) > 0)  # a rewind does not move the progress bar back
-    assert len(result.resynced) == len(result.falls) + len(result.failed)
+    assert len(result.resynced) == len(result.falls) + len(result.end_drifts) + len(result.failed)
     assert all(any(r < f for r in result.resynced) for f in result.falls)  # rewound before it
     away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
     assert away.max() < fall["distance"]  # the pose that fell is not in the result
 
 
-def test_a_drift_still_going_at_the_end_is_undone():
-    """A straight walk pushed sideways 6 frames before its end: the body drifts past the onset limit but not
-    yet as far as a fall: the end is seen as a fall, re-synced at the onset and simulated again, so
-    the clip does not end on the drift."""
-    cleaner = Cleaner(procedural_walk(seconds=3.0, turn_deg=0.0, skate=0.0, sink=0.0), CleanSettings())
-    sim, fall = cleaner.simulation, cleaner.simulation.settings["fall"]
+def pushed_at_the_end(impulse: float, simulation: str = "default") -> tuple[Cleaner, int, list[int]]:
+    """The straight generated walk pushed sideways by `impulse` [N s] 6 frames before its end, run
+    to the end: the cleaner, its frame count and the frames re-synced after the push."""
+    cleaner = Cleaner(
+        procedural_walk(seconds=3.0, turn_deg=0.0, skate=0.0, sink=0.0), CleanSettings(simulation=simulation)
+    )
     n = cleaner.reference.n_frames
     cleaner.advance(n - 6)
-    before = len(sim.result.resynced)
-    sim.push(np.array([0.0, 60.0, 0.0]))
+    before = len(cleaner.simulation.result.resynced)
+    cleaner.simulation.push(np.array([0.0, impulse, 0.0]))
     cleaner.advance(n)
-    result = sim.result
-    assert [f for f in result.falls if f >= n - 6] == [n - 1]  # seen when the clip ended
-    after = result.resynced[before:]
+    return cleaner, n, cleaner.simulation.result.resynced[before:]
+
+
+def root_distances(cleaner: Cleaner) -> np.ndarray:
+    """(F,) [m] of the simulated root from the reference's."""
+    return np.linalg.norm(cleaner.simulation.result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
+
+
+def test_a_drift_still_going_at_the_end_is_undone():
+    """60 N s sideways 6 frames before the end: the body drifts past the onset limit but not yet as
+    far as a fall. By default (`at_end = "drift"`) the end is undone: re-synced at the drift's onset
+    and simulated again, so the clip does not end on the drift; it is listed as an end drift, not a fall."""
+    cleaner, n, after = pushed_at_the_end(60.0)
+    result, fall = cleaner.simulation.result, cleaner.simulation.settings["fall"]
+    assert result.end_drifts == [n - 1] and not [f for f in result.falls if f >= n - 6]
     assert after and n - 6 < after[0] < n - 1  # undone from the drift's onset
-    away = np.linalg.norm(result.q[:, :3] - cleaner.reference.q[:, :3], axis=1)
-    assert away[n - 6 :].max() < fall["onset_distance"]
+    assert root_distances(cleaner)[n - 6 :].max() < fall["onset_distance"]
+    report = cleaner.result().report(metrics=False)  # frame numbers of the scene: an offset
+    offset = report["resynced_frames"][-1] - result.resynced[-1]
+    assert report["end_drift_frames"] == [n - 1 + offset]
+    assert report["fall_frames"] == [f + offset for f in result.falls]
+
+
+def test_the_simulated_end_preset_keeps_a_drift_and_undoes_a_fall():
+    """With `at_end = "fall"` (the shipped `simulated_end` preset) the same 60 N s drift stays in the
+    result (no re-sync after the push, the root ends past the onset limit), while 150 N s, which
+    carries the body past the fall distance before the end but for fewer frames than a fall takes,
+    is still undone."""
+    cleaner, n, after = pushed_at_the_end(60.0, "simulated_end")
+    fall = cleaner.simulation.settings["fall"]
+    assert fall["at_end"] == "fall" and after == [] and cleaner.simulation.result.end_drifts == []
+    assert fall["onset_distance"] < root_distances(cleaner)[-1] < fall["distance"]
+    cleaner, n, after = pushed_at_the_end(150.0, "simulated_end")
+    assert cleaner.simulation.result.end_drifts == [n - 1] and after
+    assert root_distances(cleaner)[n - 6 :].max() < fall["distance"]
 
 
 def test_the_result_blends_into_each_resync_on_the_manifold():
