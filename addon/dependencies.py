@@ -20,7 +20,7 @@ CMEEL_SITE_PACKAGES = os.path.join(
 )
 
 # Import name -> distribution name of each bundled solver.
-SOLVERS = {"pinocchio": "pin", "osqp": "osqp", "scipy": "scipy"}
+SOLVERS = {"pinocchio": "pin", "osqp": "osqp", "daqp": "daqp", "scipy": "scipy"}
 
 
 def add_cmeel_prefix() -> list[str]:
@@ -92,6 +92,23 @@ def _osqp_error(osqp) -> str | None:
     return None
 
 
+def _daqp_error(daqp) -> str | None:
+    # OSQP's demo problem again (its first row an equality), whose optimum is x = (0.3, 0.7).
+    import numpy as np
+
+    x, _, flag, _ = daqp.solve(
+        np.array([[4.0, 1.0], [1.0, 2.0]]),
+        np.array([1.0, 1.0]),
+        np.array([[1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]),
+        np.array([1.0, 0.7, 0.7]),
+        np.array([1.0, 0.0, 0.0]),
+        np.array([5, 0, 0], dtype=np.int32),
+    )
+    if flag != 1 or not np.allclose(x, [0.3, 0.7], atol=1e-9):
+        return f"exit flag {flag}, x = {x}"
+    return None
+
+
 def _scipy_error(scipy) -> str | None:
     # The LQR Riccati solution of a double integrator must zero the Riccati residual.
     import numpy as np
@@ -107,6 +124,7 @@ def _scipy_error(scipy) -> str | None:
 _PROBLEMS: dict[str, Callable[[object], str | None]] = {
     "pinocchio": _pinocchio_error,
     "osqp": _osqp_error,
+    "daqp": _daqp_error,
     "scipy": _scipy_error,
 }
 
@@ -124,6 +142,11 @@ def check_solvers() -> list[SolverCheck]:
                 SolverCheck(name, installed_version(SOLVERS[name]) or "-", "", f"{type(exc).__name__}: {exc}")
             )
             continue
-        location = os.path.dirname(os.path.dirname(module.__file__))
-        checks.append(SolverCheck(name, module.__version__, location, error))
+        # the folder the module was found in: a package's parent, a single-file module's own (daqp)
+        folder = os.path.dirname(module.__file__)
+        location = (
+            os.path.dirname(folder) if os.path.basename(module.__file__).startswith("__init__.") else folder
+        )
+        version = getattr(module, "__version__", None) or installed_version(SOLVERS[name]) or "-"
+        checks.append(SolverCheck(name, version, location, error))
     return checks

@@ -4,8 +4,9 @@
         [--qp NAME|FILE.toml]
 
 Stages: Pinocchio terms (M, h, J, dJ, point kinematics), QP assembly (contacts, costs, constraint
-blocks), solve (OSQP update in place + warm-started solve, relaxed retries), recovery (forces,
-torques, residuals) and integration. The character stands and sways its upper body and pelvis
+blocks), solve (the preset's backend, OSQP or DAQP: update in place + warm-started solve, relaxed
+retries), recovery (OSQP's solution put onto its active set, forces, torques, residuals) and
+integration; `--qp daqp` for DAQP. The character stands and sways its upper body and pelvis
 (a reference that is not physically consistent, so the QP has to work). Target: <= 0.35 ms/step.
 Each stage is timed per step; the figures are the best over the repeats of the per-run medians (the
 machine's load varies), next to the time of one tiny numpy call on this machine for comparison.
@@ -184,7 +185,8 @@ def report(steps: int, repeats: int, case: str, form: str, dt: float, preset: st
         f"46-DOF humanoid, 8 contact points, {rows} cone rows ({case}), form={form}, QP preset {preset}: "
         f"QP n={n} m={m} nnz(P)={nnz_p} nnz(A)={nnz_a}; {steps} steps of {dt * 1e3:.2f} ms, {repeats} runs"
     )
-    names = ("pinocchio terms", "QP assembly", "solve (OSQP)", "recovery", "integration")
+    backend = load_qp_settings(preset).solver.backend.upper()
+    names = ("pinocchio terms", "QP assembly", f"solve ({backend})", "recovery", "integration")
     medians = np.array([np.median(r["stages"], axis=0) for r in runs])  # (repeats, stages)
     means = np.array([r["stages"].mean(axis=0) for r in runs])
     best = int(np.argmin(medians.sum(1)))
@@ -197,7 +199,7 @@ def report(steps: int, repeats: int, case: str, form: str, dt: float, preset: st
     r = runs[best]
     it = r["iters"]
     print(
-        f"OSQP iterations: median {np.median(it):.0f}, mean {it.mean():.1f}, max {it.max()}; "
+        f"{backend} iterations: median {np.median(it):.0f}, mean {it.mean():.1f}, max {it.max()}; "
         f"solved {r['solved']}/{steps}, relaxed {r['relaxed']}/{steps}"
     )
     print(f"EoM residual (relative) max {r['eom']:.1e}; cone rows: worst l_c - row qdd {r['viol']:.2e} m/s^2")

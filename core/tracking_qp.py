@@ -32,7 +32,7 @@ from .contact_cases import ContactLayout
 from .contact_constraints import FootContacts, ForceLimits
 from .point_kinematics import PointKinematics, support_columns
 from .presets import Field, load_named
-from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings
+from .qp_solver import INFINITY, FixedPattern, QPResult, SolverSettings, make_solver
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
 _EPS = float(np.finfo(float).eps)
@@ -71,6 +71,9 @@ QP_SCHEMA = {
         "com_accel_weight": Field(float, low=0.0),
     },
     "solver": {
+        "backend": Field(str, choices=("osqp", "daqp")),
+        "primal_tol": Field(float, low=1e-14, high=1e-2),
+        "iter_limit": Field(int, low=1),
         "eps_abs": Field(float, low=1e-12, high=1.0),
         "eps_rel": Field(float, low=0.0, high=1.0),
         "max_iter": Field(int, low=1),
@@ -154,8 +157,8 @@ class StepResult:
     tau: np.ndarray  # (nv - 6,) actuated joint torques
     forces: np.ndarray  # (Pf, 3) contact forces at the layout's force points
     lam: np.ndarray  # (n_lambda,) friction-pyramid coefficients [N]
-    status: str  # OSQP status of the last attempt
-    iterations: int  # OSQP iterations over all attempts
+    status: str  # the solver's status of the last attempt
+    iterations: int  # solver iterations over all attempts
     solved: bool
     polished: bool  # OSQP's polish succeeded
     relaxed: tuple[str, ...]  # constraint groups dropped to get a solution ("velocity_cones", ...)
@@ -175,6 +178,11 @@ class TrackingQP:
         accel_bounds: JointAccelBounds | None = None,
         ground: float = 0.0,
     ) -> None:
+        if settings.form == "full" and settings.solver.backend == "daqp":
+            raise ValueError(
+                "the full form leaves the torques without a cost, and DAQP needs a positive definite one: "
+                'set [solver] backend = "osqp" with form = "full" (presets/qp/osqp.toml is based on it)'
+            )
         unknown = set(end_effectors) - set(END_EFFECTOR_ROLES)
         if unknown:
             raise ValueError(f"unknown end-effector roles {sorted(unknown)}; known: {END_EFFECTOR_ROLES}")
@@ -203,7 +211,7 @@ class TrackingQP:
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
-        self.solver = QPSolver(settings.solver)
+        self.solver = make_solver(settings.solver)
         # (3, 3) world offsets [m, m/s, m/s^2] of the COM term's target from the reference's COM
         # position, velocity and acceleration (rows); the simulation sets them every step
         self.com_offset = np.zeros((3, 3))
@@ -522,7 +530,7 @@ class TrackingQP:
         """Forces from lambda, root accelerations that meet the root rows exactly, torques by RNEA."""
         nv, s, c, d = self.model.nv, self.settings, self.contacts, self.data
         x = res.x if np.isfinite(res.x).all() else np.zeros(self.n)  # OSQP returns nan when infeasible
-        if res.solved:
+        if res.solved and not res.exact:
             x = self._onto_active_set(x, *self._bounds_used)
         qdd = x[:nv].copy()
         lam = np.minimum(np.maximum(x[self._lam] * s.force_scale, 0.0), c.force_upper)

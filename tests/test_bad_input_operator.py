@@ -429,7 +429,10 @@ def test_feet_forced_down_while_they_swing_cannot_push_from_the_air(walk, capfd)
 def test_solver_iteration_limit_is_recovered_and_reported_per_frame(walk, capfd, tmp_path):
     qp = tmp_path / "three_iterations.toml"
     qp.write_text(
-        (PRESETS_DIR / "qp" / "default.toml").read_text().replace("max_iter = 4000", "max_iter = 3")
+        (PRESETS_DIR / "qp" / "default.toml")
+        .read_text()
+        .replace("max_iter = 4000", "max_iter = 3")
+        .replace('backend = "daqp"', 'backend = "osqp"')  # OSQP's iteration limit
     )
     simulation = tmp_path / "simulation.toml"
     simulation.write_text(

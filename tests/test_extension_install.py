@@ -22,7 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = ROOT / "scripts" / "build_extension.py"
 ADDON = "bl_ext.user_default.foot_contact_physics"
-SOLVERS = ("pinocchio", "osqp", "scipy")
+SOLVERS = ("pinocchio", "osqp", "daqp", "scipy")
 # Where Blender puts the wheels of the extensions, under its extensions folder.
 SITE_PACKAGES = os.path.join("lib", "python{}.{}".format(*sys.version_info[:2]), "site-packages")
 # Blender version -> bare environment.
@@ -52,7 +52,7 @@ def test_manifest_wheels_are_the_locked_ones() -> None:
     wheels = [w.removeprefix("./wheels/") for w in manifest["wheels"]]
     assert set(wheels) <= locked, "manifest wheels not in uv.lock: run build_extension.py --update-manifest"
     distributions = {_wheel_distribution(w) for w in wheels}
-    assert {"pin", "osqp", "scipy", "eigenpy", "coal"} <= distributions
+    assert {"pin", "osqp", "daqp", "scipy", "eigenpy", "coal"} <= distributions
     assert "numpy" not in distributions, "Blender ships numpy; a second one would shadow or clash"
     assert subprocess.run([sys.executable, str(BUILD), "--check-manifest"]).returncode == 0
 
@@ -122,6 +122,8 @@ def test_installs_registers_and_solves(blender: str, extension_zip: Path, tmp_pa
         assert np.abs(tau - mass_matrix_dynamics).max() < 1e-8 * np.abs(tau).max()
         assert report["osqp_status"] == "solved"
         assert report["osqp_x"] == pytest.approx(report["osqp_expected"], abs=1e-6)
+        assert report["daqp_flag"] == 1
+        assert report["daqp_x"] == pytest.approx(report["osqp_expected"], abs=1e-12)
         assert report["care_residual"] < 1e-9
 
 
@@ -150,12 +152,13 @@ def _inside_blender(mode: str, extension_zip: str) -> dict:
         "site_packages": os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", SITE_PACKAGES),
     }
 
+    import daqp
     import osqp
     import pinocchio
     import scipy
     from scipy import linalg, sparse
 
-    report["files"] = {module.__name__: module.__file__ for module in (pinocchio, osqp, scipy, np)}
+    report["files"] = {module.__name__: module.__file__ for module in (pinocchio, osqp, daqp, scipy, np)}
     rng = np.random.default_rng(7)
 
     # Inverse dynamics equals M(q) a + h(q, v) at a random state of Pinocchio's sample humanoid.
@@ -178,6 +181,8 @@ def _inside_blender(mode: str, extension_zip: str) -> dict:
     result = solver.solve(raise_error=False)
     report.update(osqp_status=result.info.status, osqp_x=result.x.tolist())
     report["osqp_expected"] = np.clip(target, lo, hi).tolist()
+    x, _, flag, _ = daqp.solve(np.eye(3), -target, np.zeros((0, 3)), hi, lo)  # the same box as bounds
+    report.update(daqp_flag=int(flag), daqp_x=np.asarray(x).tolist())
 
     # The LQR Riccati solution of a cart-pole-like system zeroes the Riccati residual.
     a_matrix = np.array(

@@ -239,6 +239,11 @@ def test_contact_switched_off_ramps_its_forces_to_zero(stand):
     assert outs[off_at - 1].forces[right_force, 2].sum() > 10.0  # it carried weight before
 
 
+def test_the_full_form_asks_for_osqp(stand):
+    with pytest.raises(ValueError, match="DAQP needs a positive definite"):
+        stand.qp(form="full")
+
+
 def test_an_infeasible_step_is_retried_without_the_cones(stand):
     legs = np.arange(6, 18)
     qp = stand.qp(bounds=JointAccelBounds(legs, np.full(len(legs), -1e-3), np.full(len(legs), 1e-3)))
@@ -254,7 +259,8 @@ def test_an_infeasible_step_is_retried_without_the_cones(stand):
 
 
 def test_full_form_solves_the_same_problem(stand):
-    cond, full = stand.qp(), stand.qp(form="full")
+    osqp = load_qp_settings("osqp").solver  # DAQP needs a cost on every variable: the torques have none
+    cond, full = stand.qp(solver=osqp), stand.qp(form="full", solver=osqp)
     chk = Checker(stand, full)
     (o1, _, _), (o2, _, _) = _run(stand, cond, 30), _run(stand, full, 30)
     q, v = stand.q0.copy(), np.zeros(stand.model.nv)
