@@ -78,7 +78,8 @@ def _add_clean(sub, common: argparse.ArgumentParser) -> None:
         default="default",
         metavar="NAME",
         help="simulation preset: a name in presets/simulation (default: the QP's balance terms and capture "
-        "steps on; paper: the paper's objective and IPC steps) or a .toml file of the same keys (step "
+        "steps on; paper: the paper's objective and IPC steps; simulated_end: simulated to the last frame; "
+        "osqp: the QP solved by OSQP, not DAQP) or a .toml file of the same keys (step "
         "rate, fall limits, and `qp` and `planner`: the QP and planner presets), or of only those that "
         'differ, under based_on = "default"',
     )

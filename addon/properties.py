@@ -182,7 +182,8 @@ class FootContactSettings(bpy.types.PropertyGroup):
         name="Simulation Preset",
         description="The simulation's preset (step rate aside, which is set above): a name in "
         "presets/simulation (default: the QP's balance terms and capture steps on; paper: the paper's "
-        "objective and IPC steps), or a "
+        "objective and IPC steps; simulated_end: simulated to the clip's last frame; osqp: the QP solved "
+        "by OSQP, not DAQP), or a "
         '.toml file of the same keys, or of only those that differ under based_on = "default", whose '
         "`qp` and `planner` name the solver and planner presets likewise (a file relative to the "
         "preset's folder); empty: default",

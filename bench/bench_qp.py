@@ -6,10 +6,12 @@
 Stages: Pinocchio terms (M, h, J, dJ, point kinematics), QP assembly (contacts, costs, constraint
 blocks), solve (the preset's backend, OSQP or DAQP: update in place + warm-started solve, relaxed
 retries), recovery (OSQP's solution put onto its active set, forces, torques, residuals) and
-integration; `--qp daqp` for DAQP. The character stands and sways its upper body and pelvis
-(a reference that is not physically consistent, so the QP has to work). Target: <= 0.35 ms/step.
-Each stage is timed per step; the figures are the best over the repeats of the per-run medians (the
-machine's load varies), next to the time of one tiny numpy call on this machine for comparison.
+integration. The default preset solves with DAQP; `--qp osqp` with OSQP (`--form full` needs it:
+the full form's torques have no cost, which DAQP cannot take). The character stands and sways its
+upper body and pelvis (a reference that is not physically consistent, so the QP has to work).
+Target: <= 0.35 ms/step. Each stage is timed per step; the figures are the best over the repeats
+of the per-run medians (the machine's load varies), next to the time of one tiny numpy call on this
+machine for comparison.
 """
 
 from __future__ import annotations
