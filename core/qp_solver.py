@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from scipy.linalg import blas, lapack
+from scipy.linalg import lapack
 
 INFINITY = 1e30  # OSQP's infinity: bounds beyond it are clipped to it
 
@@ -86,6 +86,8 @@ class FixedPattern:
 
 class QPSolver:
     """One OSQP instance: `setup` once, then `update` values and `solve` every step."""
+
+    dense = False  # `update` takes the values of the fixed patterns (Px, Ax)
 
     def __init__(self, settings: SolverSettings | None = None) -> None:
         self.settings = settings or SolverSettings()
@@ -169,6 +171,8 @@ _EQUALITY = np.int32(5)  # DAQP's sense flags: an equality row is active and imm
 class DAQPSolver:
     """DAQP with the interface of `QPSolver` (dense buffers behind the fixed patterns)."""
 
+    dense = True  # `update` also takes the dense matrices themselves (P, A), read where they are
+
     def __init__(self, settings: SolverSettings | None = None) -> None:
         import daqp  # an optional dependency (the `daqp` group): imported only when chosen
 
@@ -202,8 +206,16 @@ class DAQPSolver:
         q: np.ndarray | None = None,
         l: np.ndarray | None = None,
         u: np.ndarray | None = None,
+        P: np.ndarray | None = None,
+        A: np.ndarray | None = None,
     ) -> None:
-        """New values in the fixed patterns (Px, Ax in CSC order) and new vectors; None keeps."""
+        """New values in the fixed patterns (Px, Ax in CSC order), or whole dense matrices P (its
+        upper triangle is read) and A, held by reference until the next update; new vectors; None
+        keeps."""
+        if P is not None:
+            self._P = P
+        if A is not None:
+            self._A = A
         if Px is not None:
             self._P.put(self._p_flat, Px)
         if Ax is not None:
@@ -222,13 +234,14 @@ class DAQPSolver:
         diagonal = self._P.diagonal()[k:]
         if info != 0 or not np.all(diagonal > 0):  # P not positive definite: the transform needs it
             return QPResult(np.full(n, np.nan), "non-convex", 0, False, False)
-        root = np.sqrt(diagonal)
+        inverse = lapack.dtrtri(r, lower=0)[0]  # R^-1 of the leading block (small: products are cheap)
+        scale = 1.0 / np.sqrt(diagonal)  # R^-1 of the diagonal rest
         m = np.empty_like(self._A)  # A R^-1
-        m[:, :k] = blas.dtrsm(1.0, r, self._A[:, :k], side=1, lower=0)
-        np.divide(self._A[:, k:], root, out=m[:, k:])
+        np.matmul(self._A[:, :k], inverse, out=m[:, :k])
+        np.multiply(self._A[:, k:], scale, out=m[:, k:])
         w = np.empty(n)  # R^-T q
-        w[:k] = lapack.dtrtrs(r, self._q[:k], trans=1)[0]
-        np.divide(self._q[k:], root, out=w[k:])
+        np.matmul(self._q[:k], inverse, out=w[:k])
+        np.multiply(self._q[k:], scale, out=w[k:])
         shift = m @ w
         upper, lower = self._u + shift, self._l + shift
         equal = self._l == self._u
@@ -254,8 +267,8 @@ class DAQPSolver:
         v, _, flag, info = self._model.solve()
         v -= w
         x = np.empty(n)
-        x[:k] = lapack.dtrtrs(r, v[:k])[0]
-        np.divide(v[k:], root, out=x[k:])
+        np.matmul(inverse, v[:k], out=x[:k])
+        np.multiply(v[k:], scale, out=x[k:])
         solved = int(flag) == 1
         return QPResult(x, _status(flag), int(info["iterations"]), solved, False, exact=solved)
 

@@ -474,9 +474,12 @@ class TrackingQP:
         for name, rows in groups:
             if name in relaxed:
                 l[rows], u[rows] = -INFINITY, INFINITY
-        self.solver.update(
-            Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=l, u=u
-        )
+        if self.solver.dense:  # the buffers as they are: no values to gather and scatter again
+            self.solver.update(P=self.P, A=self.A, q=self.q, l=l, u=u)
+        else:
+            self.solver.update(
+                Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=l, u=u
+            )
         res = self.solver.solve()
         iterations = res.iterations
         for name, rows in groups:
