@@ -110,6 +110,8 @@ class CleanResult:
             "failed_frames": [int(f + offset) for f in sim.failed],
             "floor_frames": [int(f + offset) for f in sim.passed],
             "relaxed_frames": {str(f + offset): groups for f, groups in sim.relaxed.items()},
+            # frames with a step the default solver (DAQP) failed and OSQP then solved, unrelaxed
+            "fallback_frames": [int(f + offset) for f in sim.fallbacks],
             "retimed_steps": [  # touchdowns moved: frame of the mocap's, foot, frames later (< 0 earlier)
                 {"touchdown": int(r.touchdown + offset), "side": r.side, "frames": int(r.frames)}
                 for r in self.retimed

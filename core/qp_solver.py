@@ -59,6 +59,7 @@ class QPResult:
     solved: bool
     polished: bool
     exact: bool = False
+    fallback: bool = False  # solved by the fallback solver (OSQP) after the first one failed
 
 
 class FixedPattern:
@@ -92,6 +93,10 @@ class QPSolver:
     def __init__(self, settings: SolverSettings | None = None) -> None:
         self.settings = settings or SolverSettings()
         self._osqp: osqp.OSQP | None = None
+
+    @property
+    def is_set_up(self) -> bool:
+        return self._osqp is not None
 
     def setup(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, l: np.ndarray, u: np.ndarray) -> None:
         """Fix the problem's pattern (P upper triangle) and first values."""

@@ -137,6 +137,7 @@ class SimulationResult:
     end_drifts: list[int] = field(default_factory=list)
     failed: list[int] = field(default_factory=list)  # frames with a step the QP could not solve
     relaxed: dict[int, list[str]] = field(default_factory=dict)  # frame -> constraint groups dropped
+    fallbacks: list[int] = field(default_factory=list)  # frames with a step DAQP failed and OSQP solved
     pushes: list[int] = field(default_factory=list)  # frames where an external impulse was applied
     passed: list[int] = field(default_factory=list)  # frames not simulated (the reference passes through)
     # the COM term's target path (F, 2) [m, world] (core/com_path.py) and OSQP's status for it
@@ -256,6 +257,8 @@ class Simulation:
             if step.solved:  # an unsolved step is not integrated: the state re-syncs instead
                 r.eom_residual[f] = max(r.eom_residual[f], step.eom_residual)
             r.cone_violation[f] = max(r.cone_violation[f], step.cone_violation)
+            if step.fallback and (not r.fallbacks or r.fallbacks[-1] != f):
+                r.fallbacks.append(f)
             if step.relaxed:
                 groups = r.relaxed.setdefault(f, [])
                 groups += [g for g in step.relaxed if g not in groups]
@@ -364,6 +367,7 @@ class Simulation:
         r.forces[f:] = 0.0
         for k in [k for k in r.relaxed if k >= f]:
             del r.relaxed[k]
+        r.fallbacks[:] = [k for k in r.fallbacks if k < f]
         self.frame = f
         r.resynced.append(f)
         self._restart(f)

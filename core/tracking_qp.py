@@ -32,7 +32,7 @@ from .contact_cases import ContactLayout
 from .contact_constraints import FootContacts, ForceLimits
 from .point_kinematics import PointKinematics, support_columns
 from .presets import Field, load_named
-from .qp_solver import INFINITY, FixedPattern, QPResult, SolverSettings, make_solver
+from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings, make_solver
 
 END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
 _EPS = float(np.finfo(float).eps)
@@ -161,6 +161,7 @@ class StepResult:
     iterations: int  # solver iterations over all attempts
     solved: bool
     polished: bool  # OSQP's polish succeeded
+    fallback: bool  # DAQP failed and OSQP solved the same problem
     relaxed: tuple[str, ...]  # constraint groups dropped to get a solution ("velocity_cones", ...)
     eom_residual: float  # |M qdd + h - S^T tau - J_c^T f| / max(|h|, |J_c^T f|, 1)
     cone_violation: float  # max over active cone rows of l_c - row . qdd [m/s^2] (<= 0 when met)
@@ -212,6 +213,9 @@ class TrackingQP:
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
         self.solver = make_solver(settings.solver)
+        # DAQP may fail where OSQP does not (cycling on degenerate rows, its iteration limit): the
+        # same problem goes to OSQP before any constraint is relaxed
+        self._fallback = QPSolver(settings.solver) if settings.solver.backend == "daqp" else None
         # (3, 3) world offsets [m, m/s, m/s^2] of the COM term's target from the reference's COM
         # position, velocity and acceleration (rows); the simulation sets them every step
         self.com_offset = np.zeros((3, 3))
@@ -480,17 +484,38 @@ class TrackingQP:
             self.solver.update(
                 Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=l, u=u
             )
-        res = self.solver.solve()
+        res = self._solved_or_fallback(l, u)
         iterations = res.iterations
         for name, rows in groups:
             if res.solved or name in relaxed:
                 continue
             l[rows], u[rows] = -INFINITY, INFINITY
             self.solver.update(l=l, u=u)
-            res = self.solver.solve()
+            res = self._solved_or_fallback(l, u)
             iterations += res.iterations
             relaxed += (name,)
         return res, relaxed, iterations
+
+    def _solved_or_fallback(self, l: np.ndarray, u: np.ndarray) -> QPResult:
+        """The solver's result; if it failed and there is a fallback (OSQP behind DAQP), the fallback's
+        on the same problem, marked as such (its iterations added)."""
+        res = self.solver.solve()
+        if res.solved or self._fallback is None:
+            return res
+        fallback = self._fallback
+        if not fallback.is_set_up:  # set up on the first failure: most clips never need it
+            fallback.setup(self.P_pattern.matrix(self.P), self.q, self.A_pattern.matrix(self.A), l, u)
+        else:
+            fallback.update(
+                Px=self.P_pattern.values(self.P), Ax=self.A_pattern.values(self.A), q=self.q, l=l, u=u
+            )
+        backup = fallback.solve()
+        if not backup.solved:
+            return res
+        status = f"{backup.status} by OSQP (DAQP: {res.status})"
+        return QPResult(
+            backup.x, status, res.iterations + backup.iterations, True, backup.polished, fallback=True
+        )
 
     def _onto_active_set(self, x: np.ndarray, l: np.ndarray, u: np.ndarray, rounds: int = 3) -> np.ndarray:
         """OSQP meets the rows to about eps: move x by the least change that puts it exactly on the
@@ -561,6 +586,7 @@ class TrackingQP:
             iterations=iterations,
             solved=res.solved,
             polished=res.polished,
+            fallback=res.fallback,
             relaxed=relaxed,
             eom_residual=residual,
             cone_violation=violation,

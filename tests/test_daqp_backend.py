@@ -127,3 +127,22 @@ def test_daqp_cleans_a_walk_as_osqp_does(tmp_path: Path):
     assert report["max_cone_violation"] <= 0.0 and report["max_eom_residual"] < 1e-10
     diff = exact.q - approximate.q
     assert np.abs(diff[:, :3]).max() < 1e-3 and np.abs(diff[:, 7:]).max() < 1e-2  # metres, radians
+
+
+def test_a_step_daqp_fails_goes_to_osqp_before_any_constraint_is_relaxed(tmp_path: Path):
+    """With DAQP held to one iteration, the steps that need more are solved by OSQP on the same
+    problem: none is relaxed, their cone rows and the equation of motion hold as OSQP's always do
+    (polished onto the active set), and the frames are listed in the report."""
+    from foot_contact_physics.core.pipeline import CleanSettings, clean_motion
+    from foot_contact_physics.core.procedural_walk import procedural_walk
+
+    qp = tmp_path / "one_iteration.toml"
+    qp.write_text('based_on = "default"\n[solver]\niter_limit = 1\n')
+    simulation = tmp_path / "simulation.toml"
+    simulation.write_text(f'based_on = "default"\nqp = "{qp}"\n')
+    result = clean_motion(procedural_walk(seconds=1.0), CleanSettings(simulation=str(simulation)))
+    report = result.report(metrics=False)
+    assert report["fallback_frames"] and report["relaxed_frames"] == {} and report["failed_frames"] == []
+    assert report["max_cone_violation"] <= 0.0 and report["max_eom_residual"] < 1e-6
+    plain = clean_motion(procedural_walk(seconds=1.0), CleanSettings()).report(metrics=False)
+    assert plain["fallback_frames"] == []
