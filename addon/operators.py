@@ -167,18 +167,21 @@ def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
 
 def report_line(name: str, r: Mapping) -> str:
     """One line with the key numbers of a stored report, and the frames where the simulation
-    recovered: re-synced to the mocap (after a fall or a step the QP could not solve) or solved with
-    constraints relaxed."""
+    recovered: re-synced to the mocap (after a fall or a step the QP could not solve), solved by OSQP
+    after DAQP failed, or solved with constraints relaxed."""
     frames = {key: list(r.get(f"{key}_frames", ())) for key in ("resynced", "failed", "relaxed")}
     ends = r.get("end_drifts", 0)  # a drift still going at the last frame, undone (fall.at_end)
     recovered = [
         f"{r['resynced']} re-synced{frame_list(frames['resynced'])} ({r['falls']} falls, "
-        + (f"{ends} drift undone at the end, " if ends else "")
+        + (f"{ends} end drift{'s' if ends != 1 else ''} undone, " if ends else "")
         + f"{r.get('failed', 0)} failed solves{frame_list(frames['failed'])})"
     ]
     blended = list(r.get("blended_frames", ()))
     if blended:  # the motion runs smoothly into each re-sync: these frames are not simulated as they are
         recovered.append(f"{len(blended)} blended into them{frame_list(blended)}")
+    fallback = list(r.get("fallback_frames", ()))
+    if fallback:  # DAQP failed there and OSQP solved the same step, nothing relaxed
+        recovered.append(f"{len(fallback)} solved by OSQP after DAQP failed{frame_list(fallback)}")
     if r.get("relaxed", 0):
         recovered.append(f"{r['relaxed']} relaxed{frame_list(frames['relaxed'])}")
     floor = list(r.get("floor_frames", ()))
@@ -291,6 +294,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         "blended_frames": report["blended_frames"],
         "fall_frames": report["fall_frames"],
         "end_drift_frames": report["end_drift_frames"],
+        "fallback_frames": report["fallback_frames"],
         "failed_frames": report["failed_frames"],
         "relaxed_frames": sorted(int(f) for f in report["relaxed_frames"]),
         "floor_frames": report["floor_frames"],

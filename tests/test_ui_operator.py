@@ -28,7 +28,7 @@ from foot_contact_physics.addon.contact_strip import (  # noqa: E402
     SOURCE_KEY,
     read_track,
 )
-from foot_contact_physics.addon.operators import CleanRun, start_job  # noqa: E402
+from foot_contact_physics.addon.operators import CleanRun, report_line, start_job  # noqa: E402
 from foot_contact_physics.addon.overlay import RESULTS, frame_lines  # noqa: E402
 from foot_contact_physics.core.motion import Motion, Skeleton  # noqa: E402
 from foot_contact_physics.core.procedural_walk import procedural_walk, walk_skeleton  # noqa: E402
@@ -309,3 +309,21 @@ def test_bad_input_is_one_error_line_and_changes_nothing(walk):
     _one_line_error("missing role")
     assert data_state() == before
     assert bare.animation_data is None
+
+
+def test_the_report_line_names_end_drifts_and_solver_fallbacks():
+    """The line a user reads tells the drifts undone at the clip's end and the steps OSQP solved
+    after DAQP failed apart from the falls, with their frames; a clean without them says neither."""
+    summary = dict(
+        first=1, last=40, seconds=1.0, resynced=1, falls=0, failed=0, relaxed=0, end_drifts=1,
+        resynced_frames=[33], fallback_frames=[5, 6, 7, 12],
+        skate_before=3.0, skate_after=1.0, penetrate_before=1.0, penetrate_after=0.0,
+        zmp_out_before=40.0, zmp_out_after=10.0,
+    )  # fmt: skip
+    line = report_line("walk", summary)
+    assert "1 re-synced at 33 (0 falls, 1 end drift undone, 0 failed solves)" in line
+    assert "4 solved by OSQP after DAQP failed at 5-7, 12" in line
+    plain = report_line(
+        "walk", summary | {"resynced": 0, "resynced_frames": [], "end_drifts": 0, "fallback_frames": []}
+    )
+    assert "end drift" not in plain and "OSQP" not in plain
