@@ -249,7 +249,10 @@ def test_one_or_two_frames_are_too_few(scene, walk_motion, capfd, frames):
 # -- cancel and faults ------------------------------------------------------------------------------
 
 
-def test_escape_halfway_leaves_the_scene_exactly_as_it_was(walk):
+def test_escape_halfway_leaves_the_scene_exactly_as_it_was(walk, monkeypatch):
+    # a tick simulates at least one frame: with no time budget, one each, however fast the machine
+    # (with the 50 ms budget one tick cleaned more than half of this short walk)
+    monkeypatch.setattr(operators, "TICK_SECONDS", 0.0)
     before = data_state()
     run = CleanRun(bpy.context)
     shown = [run.percent]
