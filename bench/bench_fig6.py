@@ -22,13 +22,13 @@ import argparse
 import contextlib
 import io
 import os
-import platform
 import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from machine import machine_line
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -165,8 +165,8 @@ def main() -> None:
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     args = parser.parse_args()
 
-    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
-    print(f"python {platform.python_version()}; {args.jobs} worker processes; simulation {args.simulation}")
+    print(machine_line())
+    print(f"{args.jobs} worker processes; simulation {args.simulation}")
     print(code_state())
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
     jobs = [(args.clips / f"{clip}.bvh", case, args.simulation) for clip in CLIPS for case in args.cases]

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import argparse
 import gc
-import platform
 import sys
 import time
 from pathlib import Path
+
+from machine import machine_line
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -78,8 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     rate = job.frames_done()[0] / (time.perf_counter() - started)
     peak_mb = memory_mb()[1]
 
-    machine = f"{platform.node()} ({platform.machine()}, {platform.processor() or platform.system()})"
-    print(f"### Long clip: {args.minutes:g} min at {args.fps:g} fps ({frames} frames) on {machine}\n")
+    print(machine_line())
+    print(f"### Long clip: {args.minutes:g} min at {args.fps:g} fps ({frames} frames)\n")
     print(
         "| key s | read s | prepare s | RSS Blender MB | RSS keyed MB | RSS prepared MB | peak RSS MB |"
         " simulate frames/s | hours to simulate all |"

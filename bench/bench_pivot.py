@@ -23,10 +23,9 @@ the mocap turns it about its ball. Over the turn's frames, per case:
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 
 import numpy as np
+from machine import machine_line
 
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk, turn_window
@@ -107,10 +106,7 @@ def main() -> None:
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     args = parser.parse_args()
     planner = None if args.no_planner else "default"
-    print(
-        f"machine: {platform.platform()}, {os.cpu_count()} CPUs; planner: {planner or 'off'}; "
-        f"simulation: {args.simulation}\n"
-    )
+    print(f"{machine_line()}\nplanner: {planner or 'off'}; simulation: {args.simulation}\n")
     columns = (
         "turn frames",
         "ref yaw deg",

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from machine import machine_line
 
 from foot_contact_physics.core.motion import Motion
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
@@ -143,8 +143,8 @@ def main() -> None:
     runs = [(a.clip, p, frame, side, a.simulation) for p in ("default", None) for side in (False, True)]
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = list(pool.map(largest, runs))
-    machine = f"{platform.node()}, {platform.processor() or platform.machine()}"
-    print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}, simulation {a.simulation}; {machine}")
+    print(machine_line())
+    print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}, simulation {a.simulation}")
     print()
     print(
         "| direction | planner | every impulse up to [N s] survived (1 s) | survives 40 N s (1 s) "

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
+from machine import machine_line
 
 from foot_contact_physics.core.contact_cases import ContactPoint, build_layout, load_case
 from foot_contact_physics.core.integrate import semi_implicit_euler
@@ -183,6 +184,7 @@ def numpy_call_us() -> float:
 def report(steps: int, repeats: int, case: str, form: str, dt: float, preset: str = "default") -> None:
     runs = [run(steps, case, form, dt, preset) for _ in range(repeats)]
     rows, n, m, nnz_p, nnz_a = runs[0]["sizes"]
+    print(machine_line())
     print(
         f"46-DOF humanoid, 8 contact points, {rows} cone rows ({case}), form={form}, QP preset {preset}: "
         f"QP n={n} m={m} nnz(P)={nnz_p} nnz(A)={nnz_a}; {steps} steps of {dt * 1e3:.2f} ms, {repeats} runs"

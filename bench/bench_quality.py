@@ -25,15 +25,18 @@ DIR` also writes each clean's report figures (`CleanResult.write_plots`) to DIR/
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+import numpy as np
+from machine import machine_line
 
 from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.bvh_export import export_bvh, source_channel_layout
@@ -42,6 +45,7 @@ from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.character import bone_frames
 from foot_contact_physics.core.inspection import inspect_motion
 from foot_contact_physics.core.metrics import mocap_metrics, motion_metrics
+from foot_contact_physics.core.motion import Motion
 from foot_contact_physics.core.pipeline import CleanSettings, clean_motion
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
@@ -94,13 +98,17 @@ def clean_cases(
     plots: Path | None = None,
     planner: str | None = "default",
     simulation: str = "default",
+    jitter: tuple[float, int] | None = None,
 ) -> dict[str, tuple[Path, int, float]]:
     """Per case: the cleaned BVH written into `out_dir`, its re-synced frames and the wall seconds
     (clean and export), with the simulation preset `simulation` (a name or a .toml file). With
-    `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png."""
+    `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png. With `jitter` (amplitude
+    [m], seed), the mocap's root path is moved by seeded noise first (`jittered`)."""
     obj = load_armature(clip)
     motion = read_motion(obj)
     motion.name = clip.stem
+    if jitter is not None:
+        motion = jittered(motion, *jitter)
     modes = {bone.name: bone.rotation_mode for bone in obj.pose.bones}
     inertias = mesh_inertias(obj)
     done = {}
@@ -114,6 +122,18 @@ def clean_cases(
         if plots is not None:
             _write_plots(result, plots / clip.stem, case, f"{clip.stem} ({case})")
     return done
+
+
+def jittered(motion: Motion, amplitude: float, seed: int) -> Motion:
+    """A copy of `motion` whose root bones' translations are moved by noise uniform in
+    [-amplitude, amplitude] world metres per axis and frame (seeded): round-off sized changes to the
+    input, to see how much a clean depends on them."""
+    rng = np.random.default_rng(seed)
+    roots = np.flatnonzero(np.asarray(motion.skeleton.parents) < 0)
+    unit = float(np.linalg.norm(motion.world[:3, 0]))  # metres per armature unit
+    locations = motion.locations.copy()
+    locations[:, roots] += rng.uniform(-amplitude, amplitude, locations[:, roots].shape) / unit
+    return dataclasses.replace(motion, locations=locations)
 
 
 def _write_plots(result, out_dir: Path, case: str, title: str) -> None:
@@ -141,8 +161,8 @@ def case_table(case: str, rows: list[tuple[str, dict, dict, int, float]]) -> str
 def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_quality_"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
-    print(f"python {platform.python_version()}; cleaned BVH files in {out_dir}; simulation {args.simulation}")
+    print(machine_line())
+    print(f"cleaned BVH files in {out_dir}; simulation {args.simulation}")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
     cases = {clip.name: [c for c in args.cases if _selected(clip, c, args)] for clip in clips}
     with ThreadPoolExecutor(max_workers=max(1, (os.cpu_count() or 1) - 1)) as pool:
@@ -196,8 +216,7 @@ def main() -> None:
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         judged = {clip.name: pool.submit(run_judge, args.judge, clip) for clip in clips}
         measured = {clip.name: measure(clip) for clip in clips}
-        print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
-        print(f"python {platform.python_version()}\n")
+        print(machine_line() + "\n")
         for name, (ours, raw, seconds) in measured.items():
             print(clip_table(name, ours, raw, judged[name].result(), seconds), end="\n\n")
 

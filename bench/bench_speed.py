@@ -33,13 +33,14 @@ os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import argparse
 import json
-import platform
 import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import machine_line
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 STAGES = ("import", "read", "model", "schedule", "planner", "simulate", "pose", "metrics", "bake", "export")
@@ -211,8 +212,8 @@ def main() -> None:
         print(json.dumps(measure(args.child, args.loops, args.case)))
         return
     clips = args.clips or sorted((SHARED / "mocap").glob("*.bvh"))
-    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, {platform.processor() or 'cpu ?'}")
-    print(f"python {platform.python_version()}; one core (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1)")
+    print(machine_line())
+    print("one core (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1)")
     print(f"case {args.case}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
     if not args.length_only:
         rows = [run_child(clip, 1, args.case) for clip in clips]
