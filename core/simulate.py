@@ -375,10 +375,10 @@ class Simulation:
     def _restart(self, f: int) -> None:
         """Go on from the reference's state at frame f (the QP, the fall count and the plan too)."""
         self.q, self.v = self.reference.q[f].copy(), self.reference.v[f].copy()
+        if self.planner is not None:  # first: undoing a retimed step restores the schedule's rows
+            self.planner.reset(f)
         self.qp.reset(self.q, self.v, self.active[f])
         self._fallen_for, self._onset, self._restarted = 0, None, f
-        if self.planner is not None:
-            self.planner.reset(f)
 
 
 def simulate(

@@ -38,6 +38,10 @@ END_EFFECTOR_ROLES = ("left_foot", "right_foot", "head")
 _EPS = float(np.finfo(float).eps)
 _POLISH_GAIN = 1e4  # see TrackingQP._onto_active_set
 _ONE = np.int32(1)  # geqp3 pivots are 1-based int32: an int32 1 keeps numpy off its slow mixed-type path
+# [m] a swinging foot's height row weighs its own weight at its target and `lift_weight` from this far
+# below it, linearly between: a switch at the target itself was decided by round-off where a foot is
+# exactly there (every re-sync starts so), and sent the re-simulated frames one way or the other
+_LIFT_RAMP = 1e-3
 
 QP_SCHEMA = {
     "form": Field(str, choices=("condensed", "full")),
@@ -208,7 +212,7 @@ class TrackingQP:
             for i, foot in feet.items()
         ]
         self._ground_sqrt_w = np.sqrt(settings.ground_weight)
-        self._lift_sqrt_w = np.sqrt(settings.lift_weight)
+        self._lift_weight = settings.lift_weight
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
         self._layout_problem()
@@ -454,7 +458,8 @@ class TrackingQP:
     def _foot_height_rows(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
         """The height rows of the foot end effectors: with `ground_feet`, a foot with force points
         down aims its lowest down point at the ground, at rest (weight `ground_weight`); a foot with
-        none down that is below its target (err > 0) weighs `lift_weight` (when above 0)."""
+        none down that is below its target (err > 0) weighs up to `lift_weight` (when above 0), all of it
+        from `_LIFT_RAMP` below."""
         s = self.settings
         height, down = self.kin.motion[:, 2].tolist(), active.tolist()
         for i, pairs in self._ee_feet:
@@ -466,7 +471,8 @@ class TrackingQP:
                     vel_ref[z] = acc_ref[z] = 0.0
                     sqrt_w[z] = self._ground_sqrt_w
             elif s.lift_weight > 0 and err[z] > 0:
-                sqrt_w[z] = self._lift_sqrt_w
+                own = sqrt_w[z] * sqrt_w[z]
+                sqrt_w[z] = math.sqrt(own + min(err[z] / _LIFT_RAMP, 1.0) * (self._lift_weight - own))
 
     def solve_qp(self, drop: tuple[str, ...] = ()) -> tuple[QPResult, tuple[str, ...], int]:
         """Update OSQP in place and solve; retry relaxed (cones, then joint bounds) on failure. The

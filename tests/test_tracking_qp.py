@@ -436,3 +436,29 @@ def test_a_swinging_foot_below_its_target_rises_at_the_lift_weight(stand):
         _right_foot_height_accel(stand, w, bent, stand.q0) for w in (0.0, 100.0)
     )
     assert down_own == down_lifted and np.array_equal(a.qdd, b.qdd)
+
+
+def test_a_swinging_foot_at_its_target_weighs_the_same_a_nanometre_either_side(stand):
+    """Every re-sync starts with the feet exactly at their targets, so the weight of a swinging foot's
+    height row must not switch there: a step whose target is a hair above the foot and one whose
+    target is a hair below give the same accelerations. (The weight used to jump from the foot's own
+    to `lift_weight` as the error crossed zero, and round-off decided which: the kick's re-simulated
+    frames after a re-sync then differed between two CPUs' BLAS kernels, 7 re-syncs against 11.)"""
+    m, nv = stand.model, stand.model.nv
+    knee = m.idx_qs[m.getJointId(KNEES[0])]  # the right knee: flexing it raises the right foot
+    bent = stand.q0.copy()
+    bent[knee] += 0.5  # the right foot 5-10 cm up: swinging
+    v_ref = np.zeros(nv)
+    v_ref[m.idx_vs[m.getJointId(KNEES[0])]] = 2.0  # and to rise on: its height row matters
+    active = np.array([p.foot == "left" for p in stand.points])
+    steps = []
+    for sign in (1.0, -1.0):
+        q_ref = bent.copy()
+        q_ref[knee] += sign * 1e-9  # the target a fraction of a nanometre above (below) the foot
+        qp = stand.qp()
+        qp.reset(bent, np.zeros(nv), active)
+        steps.append(qp.step(bent, np.zeros(nv), q_ref, v_ref, np.zeros(nv), active, DT))
+    above, below = steps
+    assert above.solved and below.solved
+    change = np.abs(above.qdd - below.qdd).max()
+    assert change < 1e-5 * np.abs(above.qdd).max(), change
