@@ -103,6 +103,20 @@ def point_trajectories(model: pin.Model, q: np.ndarray, points: tuple[ContactPoi
     return point_tracks(model, q, [p.joint for p in points], [p.local for p in points])
 
 
+def moved_root(
+    q: np.ndarray, v: np.ndarray, a: np.ndarray, offset: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A configuration (q, v, a) with its root (the free-flyer) moved horizontally by `offset` (3, 3):
+    rows position [m], velocity [m/s], acceleration [m/s^2], world x y in the first two columns.
+    The root's v and a are in its own frame (Pinocchio's free-flyer), so the offset is turned into it."""
+    q, v, a = q.copy(), v.copy(), a.copy()
+    q[:2] += offset[0, :2]
+    to_root = pin.Quaternion(q[3:7]).toRotationMatrix().T
+    v[:3] += to_root[:, :2] @ offset[1, :2]
+    a[:3] += to_root[:, :2] @ offset[2, :2]
+    return q, v, a
+
+
 def blended_into_resyncs(
     model: pin.Model, q: np.ndarray, target: np.ndarray, resynced: list[int], frames: int
 ) -> tuple[np.ndarray, list[int]]:
@@ -207,6 +221,7 @@ class Simulation:
         else:
             self._com_ref = np.array([pin.centerOfMass(model, self.data, q).copy() for q in reference.q])
         self._com_offset = self._supported_com_offset(positions)
+        self._root_on_path = float(self.qp.settings.centroidal["root_on_path"])
         self._fallen_for = 0
         self._onset: int | None = None  # first frame of the current drift away from the reference
         self._restarted = 0  # the frame the state last started from the reference
@@ -251,7 +266,10 @@ class Simulation:
             a_ref = (1 - s) * ref.a[f] + s * ref.a[last]
             active = self.active[f] | self._touching(self.q)
             if self._com_offset is not None:
-                np.add((1 - s) * self._com_offset[f], s * self._com_offset[last], out=self.qp.com_offset)
+                offset = self.qp.com_offset
+                np.add((1 - s) * self._com_offset[f], s * self._com_offset[last], out=offset)
+                if self._root_on_path > 0.0:
+                    q_ref, v_ref, a_ref = moved_root(q_ref, v_ref, a_ref, self._root_on_path * offset)
             step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, active, dt)
             r.iterations[f] += step.iterations
             if step.solved:  # an unsolved step is not integrated: the state re-syncs instead

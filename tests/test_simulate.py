@@ -18,6 +18,7 @@ from foot_contact_physics.core.simulate import (
     STEP_RATE_TOLERANCE,
     blended_into_resyncs,
     load_simulation_settings,
+    moved_root,
     substeps_per_frame,
 )
 from foot_contact_physics.core.tracking_qp import load_qp_settings
@@ -328,3 +329,19 @@ def test_a_qp_file_named_by_a_base_preset_is_found_beside_the_base(tmp_path):
     assert settings["step_rate"] == 240.0
     assert load_qp_settings(settings["qp"]).centroidal["com_weight"] == 7.0
     assert load_planner_settings(settings["planner"])["capture_lateral"] == 0.5
+
+
+def test_moved_root_moves_the_pelvis_in_the_world_and_nothing_else():
+    """`moved_root` shifts the free-flyer's world position, velocity and acceleration by the offset's
+    rows (the root's v and a are in its own, turned frame) and leaves the joints alone."""
+    model = pin.buildSampleModelHumanoid()
+    rng = np.random.default_rng(3)
+    q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+    v, a = rng.normal(size=model.nv), rng.normal(size=model.nv)
+    offset = np.array([[0.05, -0.02, 0.0], [0.3, 0.1, 0.0], [-1.0, 2.0, 0.0]])
+    moved_q, moved_v, moved_a = moved_root(q, v, a, offset)
+    rotation = pin.Quaternion(q[3:7]).toRotationMatrix()
+    assert np.allclose(moved_q[:3] - q[:3], offset[0]) and np.array_equal(moved_q[3:], q[3:])
+    assert np.allclose(rotation @ (moved_v[:3] - v[:3]), offset[1])
+    assert np.allclose(rotation @ (moved_a[:3] - a[:3]), offset[2])
+    assert np.array_equal(moved_v[3:], v[3:]) and np.array_equal(moved_a[3:], a[3:])
