@@ -116,6 +116,7 @@ def run_batch(
         report = {
             "interrupted": signal.Signals(signum).name if signum else None,
             "settings": {k: v for k, v in dataclasses.asdict(settings).items() if v is not None},
+            "software": dependencies.software(),  # of this process; each file's report adds Blender's
             "files": [job.entry() for job in jobs],
             "totals": {"files": len(jobs), **totals, "seconds": round(seconds, 3)},
         }

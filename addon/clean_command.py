@@ -21,6 +21,7 @@ from ..core.pipeline import CleanSettings, clean_motion
 from .action_io import read_motion, write_action
 from .bvh_export import export_bvh, source_channel_layout
 from .contact_strip import RESULT_KEY, SOURCE_KEY, overrides_for, source_action
+from .dependencies import software
 from .inspect_command import mesh_inertias
 from .operators import assign_action
 from .scene_import import load_armature
@@ -72,6 +73,7 @@ def clean_file(
         _save_blend(output)
     overridden = 0 if overrides is None else int(overrides.any(axis=1).sum())
     report = {"case": settings.case, "overridden_frames": overridden, **result.report(), "input": checked}
+    report["software"] = software(bpy.app.version_string)
     report["seconds"]["total"] = time.perf_counter() - started
     return report
 

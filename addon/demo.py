@@ -21,6 +21,7 @@ from ..core.procedural_walk import procedural_walk
 from .action_io import read_motion, write_action
 from .armature_build import build_armature
 from .bvh_export import export_bvh
+from .dependencies import software
 
 
 def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = print) -> dict:
@@ -58,6 +59,7 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
             "blend": str(out_dir / "demo.blend"),
             "plots": [str(p) for p in plots],
         },
+        "software": software(bpy.app.version_string),
     }
     report["seconds"]["total"] = time.perf_counter() - started
     (out_dir / "report.json").write_text(json.dumps(report, indent=2))

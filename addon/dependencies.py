@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import importlib
 import os
+import platform
 import sys
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
+from pathlib import Path
 
 CMEEL_SITE_PACKAGES = os.path.join(
     "cmeel.prefix", "lib", "python{}.{}".format(*sys.version_info[:2]), "site-packages"
@@ -21,6 +24,7 @@ CMEEL_SITE_PACKAGES = os.path.join(
 
 # Import name -> distribution name of each bundled solver.
 SOLVERS = {"pinocchio": "pin", "osqp": "osqp", "daqp": "daqp", "scipy": "scipy"}
+MANIFEST = Path(__file__).resolve().parents[1] / "blender_manifest.toml"
 
 
 def add_cmeel_prefix() -> list[str]:
@@ -45,6 +49,30 @@ def installed_version(distribution: str) -> str | None:
         return metadata.version(distribution)
     except metadata.PackageNotFoundError:
         return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux; what `platform` says elsewhere)."""
+    info = Path("/proc/cpuinfo")
+    if info.exists():
+        for line in info.read_text(errors="replace").splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine() or "cpu ?"
+
+
+def software(blender: str | None = None) -> dict[str, str]:
+    """What produced a result, for its report: this extension's version (its manifest), Blender's
+    (when given), Python's, numpy's and each bundled solver's, and the machine (platform, CPUs,
+    model). Two results compare only when these agree: numpy picks its BLAS kernels by CPU."""
+    found = {"foot_contact_physics": tomllib.loads(MANIFEST.read_text())["version"]}
+    if blender:
+        found["blender"] = blender
+    found["python"] = platform.python_version()
+    for distribution in ("numpy", *SOLVERS.values()):
+        found[distribution] = installed_version(distribution) or "-"
+    found["machine"] = f"{platform.platform()}, {os.cpu_count()} CPUs, {cpu_model()}"
+    return found
 
 
 @dataclass(frozen=True)

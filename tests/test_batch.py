@@ -11,12 +11,15 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
+from importlib import metadata
 from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
 
+import foot_contact_physics
 from foot_contact_physics.addon import batch, cli
 from foot_contact_physics.addon.action_io import read_motion, write_action
 from foot_contact_physics.addon.armature_build import build_armature
@@ -110,6 +113,15 @@ def test_good_files_are_cleaned_and_broken_ones_named(batches, clips):
         assert files[name]["report"]["overridden_frames"] == (11 if name == "walk.blend" else 0)
     totals = report["totals"]
     assert (totals["files"], totals["cleaned"], totals["failed"]) == (len(good) + 3, len(good), 3)
+    # what produced the results: this extension's version, Blender's (per file), numpy's, the solvers'
+    manifest = tomllib.loads(
+        (Path(foot_contact_physics.__file__).parent / "blender_manifest.toml").read_text()
+    )
+    for software in [report["software"]] + [files[name]["report"]["software"] for name in good]:
+        assert software["foot_contact_physics"] == manifest["version"]
+        assert software["numpy"] == np.__version__ and software["pin"] == metadata.version("pin")
+        assert software["daqp"] == metadata.version("daqp") and "CPUs" in software["machine"]
+    assert all(files[name]["report"]["software"]["blender"] == bpy.app.version_string for name in good)
     assert sorted(p.name for p in out.iterdir()) == sorted(good | {"report.json"})  # nothing partial
 
     for name in good:
