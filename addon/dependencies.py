@@ -1,4 +1,5 @@
-"""The bundled solvers (Pinocchio, OSQP, SciPy): making them importable in Blender, and checking them.
+"""The bundled solvers (Pinocchio, DAQP, OSQP, SciPy): making them importable in Blender, checking
+them, and naming the versions that produced a result (`software`, for the reports).
 
 Blender installs an extension's wheels into a site-packages folder that it appends to `sys.path`
 without reading `.pth` files. Pinocchio's wheels (cmeel) put their Python packages under
