@@ -536,6 +536,7 @@ def _summary(r: dict) -> str:
     return (
         f"{r['frames']} frames, {r['case']}; {changes}; {len(r['resynced_frames'])} re-synced "
         f"({len(r['fall_frames'])} falls, {len(r['end_drift_frames'])} at the end), "
+        f"{r['ground_support']['above_touch_pct']:.0f} % pushed from above the floor, "
         f"{r['seconds']['total']:.1f} s" + "".join(f"; note: {note}" for note in notes)
     )
 

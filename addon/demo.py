@@ -71,6 +71,11 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
         f"  tracking rms_local {report['metrics']['tracking']['rms_local_mm']:.1f} mm; "
         f"re-synced frames {report['resynced_frames'] or 'none'}"
     )
+    support = report["ground_support"]
+    log(
+        f"  ground force pushed from above the floor: {support['above_touch_pct']:.0f} % "
+        f"(mean height {support['support_height_mm']:.1f} mm)"
+    )
     for path in (
         out_dir / "source.bvh",
         out_dir / "cleaned.bvh",

@@ -304,6 +304,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
             for when, values in (("before", before), ("after", after))
         },
         "rms_local_mm": float(numbers["tracking"]["rms_local_mm"]),
+        **{key: float(value) for key, value in report["ground_support"].items()},
     }
 
 

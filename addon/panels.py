@@ -207,6 +207,11 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
         column.label(text=f"Penetration {r['penetrate_before']:.1f} -> {r['penetrate_after']:.1f} mm")
         column.label(text=f"ZMP outside {r['zmp_out_before']:.0f}% -> {r['zmp_out_after']:.0f}%")
         column.label(text=f"Tracking (local) {r['rms_local_mm']:.0f} mm RMS")
+        if "above_touch_pct" in r:  # results of earlier versions have no ground support
+            column.label(
+                text=f"Pushed from above the floor {r['above_touch_pct']:.0f}% "
+                f"(mean {r['support_height_mm']:.1f} mm up)"
+            )
 
 
 CLASSES = (MainPanel, RigMapPanel, ContactsPanel, OverlayPanel, AdvancedPanel, ResultPanel)

@@ -17,6 +17,9 @@ the mocap turns it about its ball. Over the turn's frames, per case:
   must not slide); the claim is < 5 mm;
 - lowest and deepest: the highest of the foot's lowest point per frame (how far it lifted) and its
   deepest penetration [mm];
+- pushed from above: the % of the turning foot's vertical ground impulse over the turn pushed from
+  points higher than the touch tolerance, where no velocity cone holds them
+  (`core.metrics.ground_support`);
 - re-syncs in the whole clip.
 """
 
@@ -27,6 +30,7 @@ import argparse
 import numpy as np
 from machine import machine_line
 
+from foot_contact_physics.core.metrics import ground_support
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk, turn_window
 from foot_contact_physics.core.simulate import point_trajectories
@@ -85,6 +89,9 @@ def measure(case: str, planner: str | None, simulation: str = "default") -> dict
     kept = ~np.isin(np.arange(first + 1, last + 1), sim.result.resynced)
     on_floor = kept & touching_steps(lowest, tolerance)
     total = wanted[-1] - wanted[0]
+    foot = [k for k, i in enumerate(sim.layout.force_points) if sim.layout.points[i].foot == "left"]
+    r, full = sim.result, sim.qp.settings.limits.gap_full
+    support = ground_support(r.forces[span, foot], r.force_positions[span, foot], ground, tolerance, full)
     return {
         "frames": f"{first}-{last}",
         "ref_yaw_deg": float(np.degrees(total)),
@@ -94,6 +101,7 @@ def measure(case: str, planner: str | None, simulation: str = "default") -> dict
         "heel_slip_mm": 1000 * touching_slip(ours["heel"], ground, tolerance),
         "lift_mm": 1000 * float(lowest.max()),
         "deepest_mm": 1000 * float(max(0.0, -lowest.min())),
+        "above_pct": support["above_touch_pct"],
         "resyncs": len(sim.result.resynced),
         "resyncs_in_turn": int((~kept).sum()),
     }
@@ -115,8 +123,9 @@ def main() -> None:
         "toe slip mm",
         "heel slip mm",
     )
-    print(f"| case | {' | '.join(columns)} | lift mm | deepest mm | re-syncs (in the turn) |")
-    print("|---|---|" + "---:|" * (len(columns) + 2))
+    tail = "lift mm | deepest mm | pushed from above % | re-syncs (in the turn)"
+    print(f"| case | {' | '.join(columns)} | {tail} |")
+    print("|---|---|" + "---:|" * (len(columns) + 3))
     for case in args.cases:
         m = measure(case, planner, args.simulation)
         cells = (
@@ -128,6 +137,7 @@ def main() -> None:
             f"{m['heel_slip_mm']:.1f}",
             f"{m['lift_mm']:.1f}",
             f"{m['deepest_mm']:.2f}",
+            f"{m['above_pct']:.0f}",
             f"{m['resyncs']} ({m['resyncs_in_turn']})",
         )
         print(f"| {case} | {' | '.join(cells)} |", flush=True)

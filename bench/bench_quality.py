@@ -17,7 +17,9 @@ Without --cleaned, per source clip, columns:
 With --cleaned, every clip is cleaned for each case by the core pipeline and written as BVH in the
 source's layout (`addon/bvh_export.export_bvh`, as `footcontact clean` does); the judge measures the
 source and each cleaned file (its ground and "low" frames are the source's). One table per case:
-"source -> cleaned" per judge metric, and the simulation's re-syncs (frames reset to the reference).
+"source -> cleaned" per judge metric, the simulation's re-syncs (frames reset to the reference) and
+the % of its vertical ground impulse pushed from above the case's touch tolerance (ours,
+`core.metrics.ground_support`: a foot that carries the body from there floats).
 `--only-clips` limits a case to clips whose names contain one of the words (e.g. "turn"); `--plots
 DIR` also writes each clean's report figures (`CleanResult.write_plots`) to DIR/<clip>/<case>_*.png.
 """
@@ -91,6 +93,17 @@ def clip_table(name: str, ours: dict, raw: dict, judge: dict, seconds: float) ->
     return "\n".join(lines)
 
 
+@dataclasses.dataclass(frozen=True)
+class Cleaned:
+    """One clean: the BVH written, its re-syncs, wall seconds (clean and export) and where its
+    ground force pushed from (`CleanResult.support`, core/metrics.py `ground_support`)."""
+
+    path: Path
+    resyncs: int
+    seconds: float
+    support: dict[str, float]
+
+
 def clean_cases(
     clip: Path,
     cases: list[str],
@@ -99,9 +112,9 @@ def clean_cases(
     planner: str | None = "default",
     simulation: str = "default",
     jitter: tuple[float, int] | None = None,
-) -> dict[str, tuple[Path, int, float]]:
-    """Per case: the cleaned BVH written into `out_dir`, its re-synced frames and the wall seconds
-    (clean and export), with the simulation preset `simulation` (a name or a .toml file). With
+) -> dict[str, Cleaned]:
+    """Per case, the clean (`Cleaned`; its BVH written into `out_dir`) with the simulation preset
+    `simulation` (a name or a .toml file). With
     `plots`, the report's figures go to plots/<clip>/<case>_<figure>.png. With `jitter` (amplitude
     [m], seed), the mocap's root path is moved by seeded noise first (`jittered`)."""
     obj = load_armature(clip)
@@ -118,7 +131,8 @@ def clean_cases(
         result = clean_motion(motion, settings, segment_inertias=inertias)
         path = out_dir / f"{clip.stem}.{case}.bvh"
         export_bvh(result.motion, modes, path, source_channel_layout(clip))
-        done[case] = (path, len(result.simulation.resynced), time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        done[case] = Cleaned(path, len(result.simulation.resynced), seconds, result.support)
         if plots is not None:
             _write_plots(result, plots / clip.stem, case, f"{clip.stem} ({case})")
     return done
@@ -142,19 +156,21 @@ def _write_plots(result, out_dir: Path, case: str, title: str) -> None:
     (out_dir / ".figures").rmdir()
 
 
-def case_table(case: str, rows: list[tuple[str, dict, dict, int, float]]) -> str:
-    """rows: (clip, judge on source, judge on cleaned, re-syncs, seconds)."""
+def case_table(case: str, rows: list[tuple[str, dict, dict, Cleaned]]) -> str:
+    """rows: (clip, judge on source, judge on cleaned, the clean). The last columns but one are
+    ours: the re-syncs, and the % of the ground force pushed from above the touch tolerance."""
     head = " | ".join((*CLEANED_ROWS, "rms_local_mm"))
     lines = [
         f"### {case}: judge on source -> cleaned",
         "",
-        f"| clip | frames | {head} | re-syncs | clean s |",
-        "|---|" + "---:|" * (len(CLEANED_ROWS) + 4),
+        f"| clip | frames | {head} | re-syncs | pushed from above the floor % | clean s |",
+        "|---|" + "---:|" * (len(CLEANED_ROWS) + 5),
     ]
-    for name, source, cleaned, resyncs, seconds in rows:
+    for name, source, cleaned, clean in rows:
         cells = [f"{source[k]:.2f} -> {cleaned[k]:.2f}" for k in CLEANED_ROWS]
         cells.append(f"{cleaned['rms_local_mm']:.1f}")
-        lines.append(f"| {name} | {source['frames']} | {' | '.join(cells)} | {resyncs} | {seconds:.1f} |")
+        cells += [str(clean.resyncs), f"{clean.support['above_touch_pct']:.0f}", f"{clean.seconds:.1f}"]
+        lines.append(f"| {name} | {source['frames']} | {' | '.join(cells)} |")
     return "\n".join(lines)
 
 
@@ -171,14 +187,14 @@ def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
         for clip in clips:
             planner = None if args.no_planner else "default"
             cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots, planner, args.simulation)
-            for case, (path, resyncs, seconds) in cleaned.items():
-                judged[clip.name, case] = (pool.submit(run_judge, args.judge, clip, path), resyncs, seconds)
+            for case, clean in cleaned.items():
+                judged[clip.name, case] = (pool.submit(run_judge, args.judge, clip, clean.path), clean)
         for case in args.cases:
             rows = []
             for clip in clips:
                 if (clip.name, case) in judged:
-                    future, resyncs, seconds = judged[clip.name, case]
-                    rows.append((clip.stem, sources[clip.name].result(), future.result(), resyncs, seconds))
+                    future, clean = judged[clip.name, case]
+                    rows.append((clip.stem, sources[clip.name].result(), future.result(), clean))
             print(case_table(case, rows), end="\n\n")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 

@@ -74,11 +74,10 @@ def main() -> None:
                 out = Path(tmp) / f"run{seed}"
                 out.mkdir(exist_ok=True)
                 jitter = (args.amplitude, seed) if seed else None
-                path, count, _ = clean_cases(
-                    clip, [args.case], out, simulation=args.simulation, jitter=jitter
-                )[args.case]
-                resyncs.append(count)
-                futures.append(pool.submit(run_judge, args.judge, clip, path))
+                cleans = clean_cases(clip, [args.case], out, simulation=args.simulation, jitter=jitter)
+                clean = cleans[args.case]
+                resyncs.append(clean.resyncs)
+                futures.append(pool.submit(run_judge, args.judge, clip, clean.path))
             rows.append((clip.stem, resyncs, [f.result() for f in futures]))
     print(spread_table(args.case, args.amplitude, rows), end="\n\n")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -21,6 +21,15 @@ with every plate point of the feet the schedule has down (without one, the conta
 q's own plate points).
 jitter: mean norm of the third finite difference of the model's joint positions [m/s^3].
 
+Ground support of a simulation (`ground_support`, after only: the mocap has no forces), over the
+simulated contact forces and the points they act at: support_height_mm, the mean height above the
+ground of where the ground pushes, weighted by each point's vertical force; above_touch_pct, the %
+of the vertical ground impulse pushed from points higher than the contact case's touch tolerance,
+where no velocity cone holds them (the QP's force gate lets a point push up to `gap_zero` above the
+floor); above_full_pct, the % pushed from higher than `gap_full`, where the gate has begun to close.
+A foot that carries the body from a centimetre up is a foot that floats, and one that can turn or
+slide as in the air.
+
 Tracking, between two trajectories on the same frames, over the model's joint centres (free flyer
 included): rms_pos_mm (world positions), rms_local_mm (each frame's root position removed) and
 rms_aligned_mm (each pose first turned about the vertical and shifted horizontally onto the other
@@ -119,6 +128,24 @@ def floating(points: np.ndarray, ground: float, down: np.ndarray) -> float:
     if not down.any():
         return 0.0
     return float(np.maximum(0.0, points[down, :, 2].min(axis=1) - ground).mean())
+
+
+def ground_support(
+    forces: np.ndarray, positions: np.ndarray, ground: float, touch: float, full: float
+) -> dict[str, float]:
+    """Where the ground pushes (see the module doc): forces (F, P, 3) [N, world] acting at positions
+    (F, P, 3) [m, world], the ground's height [m], the touch tolerance and the force gate's full
+    height above it [m]. All 0 when nothing pushes (a clip in the air)."""
+    push = np.maximum(forces[..., 2], 0.0)
+    total = float(push.sum())
+    if total <= 0.0:
+        return {"support_height_mm": 0.0, "above_touch_pct": 0.0, "above_full_pct": 0.0}
+    height = positions[..., 2] - ground
+    return {
+        "support_height_mm": 1000.0 * float((push * np.maximum(height, 0.0)).sum()) / total,
+        "above_touch_pct": 100.0 * float(push[height > touch].sum()) / total,
+        "above_full_pct": 100.0 * float(push[height > full].sum()) / total,
+    }
 
 
 # -- tracking, on plain arrays ---------------------------------------------------------------------

@@ -24,7 +24,7 @@ from .contact_cases import build_layout, load_case
 from .contact_schedule import ContactSchedule, detect_contacts
 from .footstep_planner import BalancePlanner, Retiming, load_planner_settings
 from .input_checks import check_motion, floor_frames, pass_through
-from .metrics import before_after, motion_series, tracking_series
+from .metrics import before_after, ground_support, motion_series, tracking_series
 from .motion import Motion
 from .pose_from_model import motion_from_configurations
 from .reference import Reference, build_reference
@@ -76,6 +76,7 @@ class CleanResult:
     first_frame: int  # index into `motion` of the first simulated frame
     seconds: dict[str, float]  # wall time per stage
     retimed: list[Retiming] = field(default_factory=list)  # touchdowns the planner moved
+    support: dict[str, float] = field(default_factory=dict)  # `metrics.ground_support` of the simulation
 
     def metrics(self) -> dict:
         """Before (the reference) and after (the simulation) on the same frames, and the tracking
@@ -119,6 +120,7 @@ class CleanResult:
             "com_path": sim.com_path_status,  # the COM term's supported path: OSQP's status, or "off"
             "max_eom_residual": float(sim.eom_residual.max()),
             "max_cone_violation": float(sim.cone_violation.max()),
+            "ground_support": dict(self.support),  # where the ground pushes from (core/metrics.py)
             "mean_iterations_per_frame": float(sim.iterations.mean()),
             "seconds": self.seconds,
             **({"metrics": _plain(self.metrics())} if metrics else {}),
@@ -217,6 +219,17 @@ class Cleaner:
             self.first_frame,
             dict(self.seconds),
             [] if self.simulation.planner is None else list(self.simulation.planner.record.retimed),
+            self._ground_support(),
+        )
+
+    def _ground_support(self) -> dict[str, float]:
+        sim, limits = self.simulation, self.simulation.qp.settings.limits
+        return ground_support(
+            sim.result.forces,
+            sim.result.force_positions,
+            self.character.ground_height,
+            sim.layout.case.touch_tolerance,
+            limits.gap_full,
         )
 
 

@@ -31,6 +31,7 @@ from foot_contact_physics.core.metrics import (
     contact_agreement,
     floating,
     foot_skate,
+    ground_support,
     jitter,
     metric_settings,
     motion_metrics,
@@ -114,6 +115,20 @@ def test_float_is_the_lowest_height_where_a_foot_should_be_down():
     down = np.array([True, False, True, True])
     assert floating(points, 0.0, down) == pytest.approx((0.01 + 0.02 + 0.0) / 3)
     assert floating(points, 0.0, np.zeros(4, bool)) == 0.0
+
+
+def test_ground_support_weighs_each_push_by_its_height():
+    """Two frames, three points: 300 N on the floor, 100 N at 8 mm, 100 N at 20 mm (above both
+    limits), a point pulling (-50 N, ignored), and a point in the air with no force."""
+    forces, positions = np.zeros((2, 3, 3)), np.zeros((2, 3, 3))
+    forces[0, :, 2], positions[0, :, 2] = [300.0, 100.0, 0.0], [0.0, 0.008, 0.2]
+    forces[1, :, 2], positions[1, :, 2] = [100.0, -50.0, 0.0], [0.020, 0.0, 0.3]
+    forces[..., 0] = 40.0  # horizontal forces do not count
+    got = ground_support(forces, positions + np.array([0.0, 0.0, 0.1]), 0.1, touch=0.005, full=0.01)
+    assert got["support_height_mm"] == pytest.approx((100 * 8 + 100 * 20) / 500)
+    assert got["above_touch_pct"] == pytest.approx(100 * 200 / 500)
+    assert got["above_full_pct"] == pytest.approx(100 * 100 / 500)
+    assert set(ground_support(np.zeros((2, 3, 3)), positions, 0.0, 0.005, 0.01).values()) == {0.0}
 
 
 # -- balance on plain arrays ------------------------------------------------------------------------

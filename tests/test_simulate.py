@@ -102,6 +102,21 @@ def test_recoveries_are_recorded_in_the_report(simulated):
     assert report["com_path"] == "solved"  # the COM term's supported path (core/com_path.py)
 
 
+def test_no_point_pushes_from_above_the_force_gate_and_the_report_says_from_where(simulated):
+    """Every force acts from below `gap_zero` (the gate is zero there); the report's ground support
+    is that of the recorded forces: the shares ordered, the mean height within the gate."""
+    cleaner, _ = simulated
+    result = cleaner.result()
+    sim, limits = result.simulation, cleaner.simulation.qp.settings.limits
+    height = sim.force_positions[..., 2] - result.character.ground_height
+    pushing = sim.forces[..., 2] > 1e-6
+    assert pushing.any() and height[pushing].max() < limits.gap_zero + 1e-9
+    support = result.report(metrics=False)["ground_support"]
+    assert 0.0 <= support["above_full_pct"] <= support["above_touch_pct"] <= 100.0
+    assert 0.0 < support["support_height_mm"] < 1000 * limits.gap_zero
+    assert support == result.support
+
+
 @pytest.mark.parametrize(("fps", "substeps"), [(30, 8), (60, 4), (120, 2), (24, 10), (25, 10), (240, 1)])
 def test_the_substeps_a_frame_meet_the_step_rate(fps, substeps):
     assert substeps_per_frame(240.0, fps) == substeps
