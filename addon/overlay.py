@@ -1,5 +1,8 @@
 """3D-viewport overlay of a physics result: ground reaction forces, centre of mass, ZMP, support polygon.
 
+A force pushed from a point higher than the contact case's touch tolerance (a foot that carries
+weight while it hovers: no velocity cone holds it there) is drawn in its own colour.
+
 The arrays come from the last clean and are kept in `RESULTS`, keyed by the result action's name
 (they are large and derived, so they are not saved with the file). The geometry of one frame
 (line segments in Blender world coordinates) is a pure function, `frame_lines`; the draw handler
@@ -21,6 +24,7 @@ from .contact_strip import shown_result
 
 COLOURS = {
     "forces": (0.2, 0.9, 1.0, 1.0),
+    "forces_above": (1.0, 0.5, 0.1, 1.0),  # pushed from above the touch tolerance
     "support": (1.0, 0.85, 0.2, 1.0),
     "com": (1.0, 1.0, 1.0, 1.0),
     "zmp": (1.0, 0.3, 0.3, 1.0),
@@ -32,7 +36,8 @@ _MARKER = 0.04  # [m], half size of the COM and ZMP crosses
 @dataclass
 class ResultFrames:
     """Per simulated frame (F), in Blender world coordinates: contact forces `forces` (F, P, 3)
-    [N] acting at `points` (F, P, 3), centre of mass `com` (F, 3), zero-moment point `zmp` (F, 3)
+    [N] acting at `points` (F, P, 3), `above` (F, P) where those are higher than the touch tolerance,
+    centre of mass `com` (F, 3), zero-moment point `zmp` (F, 3)
     on the ground (NaN where the ground would have to pull), support points `support` (K_f, 3)
     per frame; `first_frame` the frame number of the first; `body_weight` [N]; `metre` the world
     units in a metre."""
@@ -40,6 +45,7 @@ class ResultFrames:
     first_frame: int
     forces: np.ndarray
     points: np.ndarray
+    above: np.ndarray
     com: np.ndarray
     zmp: np.ndarray
     support: list[np.ndarray]
@@ -67,6 +73,7 @@ def result_frames(result: CleanResult) -> ResultFrames:
         first_frame=result.motion.frame_start + result.first_frame,
         forces=sim.forces.copy(),
         points=world(sim.force_positions),
+        above=sim.force_positions[..., 2] > ground + result.support["touch_tolerance_mm"] / 1000.0,
         com=world(series.wrench.com),
         zmp=world(zmp),
         support=support,
@@ -144,8 +151,10 @@ def frame_lines(frames: ResultFrames, frame: int, arrow_length: float) -> dict[s
         return {}
     scale = arrow_length * frames.metre / frames.body_weight
     size = _MARKER * frames.metre
+    above, points, forces = frames.above[f], frames.points[f], frames.forces[f] * scale
     return {
-        "forces": arrow_segments(frames.points[f], frames.forces[f] * scale),
+        "forces": arrow_segments(points[~above], forces[~above]),
+        "forces_above": arrow_segments(points[above], forces[above]),
         "support": polygon_segments(frames.support[f]),
         "com": cross_segments(frames.com[f], size),
         "zmp": cross_segments(frames.zmp[f], size),

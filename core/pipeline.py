@@ -76,7 +76,8 @@ class CleanResult:
     first_frame: int  # index into `motion` of the first simulated frame
     seconds: dict[str, float]  # wall time per stage
     retimed: list[Retiming] = field(default_factory=list)  # touchdowns the planner moved
-    support: dict[str, float] = field(default_factory=dict)  # `metrics.ground_support` of the simulation
+    # `metrics.ground_support` of the simulation, with the touch tolerance it used (touch_tolerance_mm)
+    support: dict[str, float] = field(default_factory=dict)
 
     def metrics(self) -> dict:
         """Before (the reference) and after (the simulation) on the same frames, and the tracking
@@ -223,14 +224,11 @@ class Cleaner:
         )
 
     def _ground_support(self) -> dict[str, float]:
-        sim, limits = self.simulation, self.simulation.qp.settings.limits
-        return ground_support(
-            sim.result.forces,
-            sim.result.force_positions,
-            self.character.ground_height,
-            sim.layout.case.touch_tolerance,
-            limits.gap_full,
-        )
+        """`metrics.ground_support` of the simulation, and the touch tolerance it measured against."""
+        sim, full = self.simulation, self.simulation.qp.settings.limits.gap_full
+        touch, ground = sim.layout.case.touch_tolerance, self.character.ground_height
+        support = ground_support(sim.result.forces, sim.result.force_positions, ground, touch, full)
+        return {**support, "touch_tolerance_mm": 1000.0 * touch}
 
 
 def clean_motion(

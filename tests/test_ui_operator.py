@@ -260,7 +260,12 @@ def test_custom_range_to_an_nla_strip(walk):
     loaded = int(np.argmax(np.linalg.norm(cached.forces, axis=2).sum(axis=1)))
     pushing = int((np.linalg.norm(cached.forces[loaded], axis=1) > 1e-9).sum())
     assert cached.first_frame == 20 and pushing > 0
-    assert frame_lines(cached, 20 + loaded, 1.0)["forces"].shape == (6 * pushing, 3)  # shaft + head
+    lines = frame_lines(cached, 20 + loaded, 1.0)
+    drawn = len(lines["forces"]) + len(lines["forces_above"])
+    assert drawn == 6 * pushing  # shaft + head, on the floor or from above it
+    assert len(lines["forces_above"]) == 6 * int(
+        (np.linalg.norm(cached.forces[loaded], axis=1)[cached.above[loaded]] > 1e-9).sum()
+    )
 
     assert bpy.ops.footcontact.switch_action() == {"FINISHED"}
     assert track.mute and anim.action == source

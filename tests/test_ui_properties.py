@@ -380,3 +380,19 @@ def test_convex_hull_and_support_outline():
 def test_frame_lines_are_empty_outside_the_simulated_frames():
     frames = SimpleNamespace(first_frame=10, forces=np.zeros((3, 1, 3)))
     assert frame_lines(frames, 9, 1.0) == {} and frame_lines(frames, 13, 1.0) == {}
+
+
+def test_a_force_pushed_from_above_the_floor_is_drawn_apart():
+    """Two forces of half the body weight: one from a point on the floor, one from a point above the
+    touch tolerance; each is one arrow (shaft and head) in its own element, half a metre long."""
+    forces = np.array([[[0.0, 0.0, 350.0], [0.0, 0.0, 350.0]]])
+    points = np.array([[[0.0, 0.0, 0.0], [0.3, 0.0, 0.02]]])
+    frames = SimpleNamespace(
+        first_frame=1, forces=forces, points=points, above=np.array([[False, True]]),
+        support=[points[0]], com=np.array([[0.0, 0.0, 1.0]]), zmp=np.zeros((1, 3)),
+        body_weight=700.0, metre=1.0,
+    )  # fmt: skip
+    lines = frame_lines(frames, 1, 1.0)
+    assert lines["forces"].shape == lines["forces_above"].shape == (6, 3)
+    assert np.allclose(lines["forces"][:2], [[0.0, 0.0, 0.0], [0.0, 0.0, 0.5]])
+    assert np.allclose(lines["forces_above"][:2], [[0.3, 0.0, 0.02], [0.3, 0.0, 0.52]])
