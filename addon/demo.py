@@ -71,10 +71,14 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
         f"  tracking rms_local {report['metrics']['tracking']['rms_local_mm']:.1f} mm; "
         f"re-synced frames {report['resynced_frames'] or 'none'}"
     )
-    support = report["ground_support"]
+    support, landed = report["ground_support"], report["touchdowns"]
     log(
         f"  ground force pushed from above the floor: {support['above_touch_pct']:.0f} % "
         f"(mean height {support['support_height_mm']:.1f} mm)"
+    )
+    log(
+        f"  {landed['count']} touchdowns, {landed['mean_delay_frames']:+.1f} frames from the mocap's on "
+        f"average (latest {landed['max_delay_frames']:+.0f}), {landed['missed']} missed"
     )
     for path in (
         out_dir / "source.bvh",

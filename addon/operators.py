@@ -195,6 +195,16 @@ def report_line(name: str, r: Mapping) -> str:
     )
 
 
+def touchdown_line(r: Mapping) -> str:
+    """When the cleaned feet land against the mocap's touchdowns, from a stored report."""
+    mean, latest = r["touchdowns_mean_delay_frames"], r["touchdowns_max_delay_frames"]
+    when = "on time" if abs(mean) < 0.5 else f"{abs(mean):.1f} frames {'late' if mean > 0 else 'early'}"
+    missed = int(r["touchdowns_missed"])
+    return f"{int(r['touchdowns_count'])} touchdowns {when} on average (latest {latest:+.0f})" + (
+        f", {missed} never down" if missed else ""
+    )
+
+
 def frame_list(frames: Sequence[int], most: int = 6) -> str:
     """' at 3, 7-9, 12' for frame numbers (runs of consecutive frames as ranges, at most `most` of
     them, then how many more frames); '' for none."""
@@ -305,6 +315,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         },
         "rms_local_mm": float(numbers["tracking"]["rms_local_mm"]),
         **{key: float(value) for key, value in report["ground_support"].items()},
+        **{f"touchdowns_{key}": float(value) for key, value in report["touchdowns"].items()},
     }
 
 

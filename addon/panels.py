@@ -9,7 +9,7 @@ import bpy
 
 from ..core.rig import ROLE_KEYS
 from .contact_strip import OVERRIDES_KEY, SCHEDULE_KEY, read_track, shown_result, source_action
-from .operators import FPS_WARNING_KEY, REPORT_KEY
+from .operators import FPS_WARNING_KEY, REPORT_KEY, touchdown_line
 from .overlay import RESULTS
 from .presets_menu import (
     AddCharacterPreset,
@@ -212,6 +212,8 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
                 text=f"Pushed from above the floor {r['above_touch_pct']:.0f}% "
                 f"(mean {r['support_height_mm']:.1f} mm up)"
             )
+        if r.get("touchdowns_count"):
+            column.label(text=touchdown_line(r))
 
 
 CLASSES = (MainPanel, RigMapPanel, ContactsPanel, OverlayPanel, AdvancedPanel, ResultPanel)

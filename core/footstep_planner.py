@@ -57,6 +57,7 @@ PLANNER_SCHEMA = {
     "min_length": Field(float, low=0.05),
     "swing_clearance": Field(float, low=0.0),
     "clearance_ramp": Field(float, low=0.0),
+    "clearance_lead": Field(float, low=0.0),
     "timing": {
         "enabled": Field(bool),
         "trigger": Field(float, low=0.0),
@@ -271,13 +272,15 @@ class BalancePlanner:
 
     def _lift_height(self, side: str, i: int, f: int) -> float:
         """Upward shift [m] of a swinging foot whose mocap sole comes within `swing_clearance` of the
-        ground before its scheduled touchdown (it would hit the floor and drag), ramped in and out."""
+        ground before its scheduled touchdown (it would hit the floor and drag), ramped in after
+        lift-off and out before touchdown, gone `clearance_lead` before it."""
         if self.foot_down[side][f]:
             return 0.0
         lifted, landing = self._last_down[side][f], self._next_down[side][f]
-        ramp = max(1.0, self.settings["clearance_ramp"] * self.reference.fps)
+        fps = self.reference.fps
+        ramp = max(1.0, self.settings["clearance_ramp"] * fps)
         since = np.inf if lifted < 0 else f - lifted
-        until = np.inf if landing < 0 else landing - f
+        until = np.inf if landing < 0 else max(0.0, landing - f - self.settings["clearance_lead"] * fps)
         envelope = min(1.0, since / ramp, until / ramp)
         g = round(self._clock[side][f])
         return envelope * max(0.0, self.settings["swing_clearance"] - self.sole_height[g, i])

@@ -29,6 +29,10 @@ where no velocity cone holds them (the QP's force gate lets a point push up to `
 floor); above_full_pct, the % pushed from higher than `gap_full`, where the gate has begun to close.
 A foot that carries the body from a centimetre up is a foot that floats, and one that can turn or
 slide as in the air.
+Touchdowns of a simulation against its schedule (`touchdown_delays`): per scheduled touchdown of a
+foot, the frames from it to the first frame within `touchdown_window` [s] of it in which the foot's
+lowest plate point is within the touch tolerance of the ground (negative: it lands early), and the
+touchdowns with no such frame there (missed: the foot hovers or never comes down).
 
 Tracking, between two trajectories on the same frames, over the model's joint centres (free flyer
 included): rms_pos_mm (world positions), rms_local_mm (each frame's root position removed) and
@@ -91,6 +95,7 @@ SCHEMA: dict[str, Any] = {
     "zmp_tolerance": Field(float, low=0.0, high=0.5),
     "mu": Field(float, low=0.0, high=5.0),
     "ghost_sides": Field(int, low=3, high=32),
+    "touchdown_window": Field(float, low=0.0, high=5.0),
     "judge_compatible": {
         "plate_width": Field(float, low=0.0, high=0.5),
         "heel_behind_ankle": Field(float, low=0.0, high=0.5),
@@ -146,6 +151,23 @@ def ground_support(
         "above_touch_pct": 100.0 * float(push[height > touch].sum()) / total,
         "above_full_pct": 100.0 * float(push[height > full].sum()) / total,
     }
+
+
+def touchdown_delays(
+    height: np.ndarray, down: np.ndarray, tolerance: float, window: int
+) -> tuple[list[int], int]:
+    """Per touchdown of `down` (F,) bool (a frame down after one up), the frames from it to the first
+    frame within `window` frames of it (either side) where `height` (F,) [m above the ground] is at
+    most `tolerance`; and how many touchdowns have none there."""
+    delays, missed = [], 0
+    for f in np.flatnonzero(down[1:] & ~down[:-1]) + 1:
+        start = max(0, f - window)
+        near = np.flatnonzero(height[start : f + window + 1] <= tolerance)
+        if len(near):
+            delays.append(int(start + near[0] - f))
+        else:
+            missed += 1
+    return delays, missed
 
 
 # -- tracking, on plain arrays ---------------------------------------------------------------------

@@ -24,7 +24,14 @@ from .contact_cases import build_layout, load_case
 from .contact_schedule import ContactSchedule, detect_contacts
 from .footstep_planner import BalancePlanner, Retiming, load_planner_settings
 from .input_checks import check_motion, floor_frames, pass_through
-from .metrics import before_after, ground_support, motion_series, tracking_series
+from .metrics import (
+    before_after,
+    ground_support,
+    metric_settings,
+    motion_series,
+    touchdown_delays,
+    tracking_series,
+)
 from .motion import Motion
 from .pose_from_model import motion_from_configurations
 from .reference import Reference, build_reference
@@ -78,6 +85,9 @@ class CleanResult:
     retimed: list[Retiming] = field(default_factory=list)  # touchdowns the planner moved
     # `metrics.ground_support` of the simulation, with the touch tolerance it used (touch_tolerance_mm)
     support: dict[str, float] = field(default_factory=dict)
+    # `metrics.touchdown_delays` of the result against the schedule: count, mean and latest delay
+    # [frames], missed
+    touchdowns: dict[str, float] = field(default_factory=dict)
 
     def metrics(self) -> dict:
         """Before (the reference) and after (the simulation) on the same frames, and the tracking
@@ -122,6 +132,7 @@ class CleanResult:
             "max_eom_residual": float(sim.eom_residual.max()),
             "max_cone_violation": float(sim.cone_violation.max()),
             "ground_support": dict(self.support),  # where the ground pushes from (core/metrics.py)
+            "touchdowns": dict(self.touchdowns),  # when the feet land against the schedule
             "mean_iterations_per_frame": float(sim.iterations.mean()),
             "seconds": self.seconds,
             **({"metrics": _plain(self.metrics())} if metrics else {}),
@@ -221,7 +232,26 @@ class Cleaner:
             dict(self.seconds),
             [] if self.simulation.planner is None else list(self.simulation.planner.record.retimed),
             self._ground_support(),
+            self._touchdowns(q),
         )
+
+    def _touchdowns(self, q: np.ndarray) -> dict[str, float]:
+        """When the result's feet (configurations `q`) land against the schedule's touchdowns."""
+        layout, ground = self.simulation.layout, self.character.ground_height
+        touch = layout.case.touch_tolerance
+        window = round(metric_settings()["touchdown_window"] * self.reference.fps)
+        delays, missed = [], 0
+        for side in FOOT_SIDES:
+            points = tuple(p for p in layout.points if p.foot == side)
+            lowest = point_trajectories(self.character.model, q, points)[..., 2].min(axis=1) - ground
+            late, none = touchdown_delays(lowest, self.schedule.foot(side).active, touch, window)
+            delays, missed = delays + late, missed + none
+        return {
+            "count": len(delays) + missed,
+            "mean_delay_frames": float(np.mean(delays)) if delays else 0.0,
+            "max_delay_frames": float(max(delays, default=0)),
+            "missed": missed,
+        }
 
     def _ground_support(self) -> dict[str, float]:
         """`metrics.ground_support` of the simulation, and the touch tolerance it measured against."""

@@ -37,6 +37,7 @@ from foot_contact_physics.core.metrics import (
     motion_metrics,
     penetration,
     position_errors,
+    touchdown_delays,
 )
 from foot_contact_physics.core.presets import PresetError
 from foot_contact_physics.core.procedural_walk import SOLE, procedural_walk
@@ -129,6 +130,19 @@ def test_ground_support_weighs_each_push_by_its_height():
     assert got["above_touch_pct"] == pytest.approx(100 * 200 / 500)
     assert got["above_full_pct"] == pytest.approx(100 * 100 / 500)
     assert set(ground_support(np.zeros((2, 3, 3)), positions, 0.0, 0.005, 0.01).values()) == {0.0}
+
+
+def test_touchdown_delays_count_frames_to_the_first_touch_either_side():
+    """Three touchdowns (frames 3, 10, 17): the first foot touches 2 frames late, the second 1 frame
+    early, the third not within the 3-frame window (missed)."""
+    down = np.zeros(22, bool)
+    down[3:7] = down[10:14] = down[17:21] = True
+    height = np.full(22, 0.05)
+    height[5:7] = 0.004  # 2 after the first
+    height[9:14] = 0.0  # from 1 before the second
+    height[21] = 0.0  # 4 after the third: outside the window
+    delays, missed = touchdown_delays(height, down, 0.005, 3)
+    assert delays == [2, -1] and missed == 1
 
 
 # -- balance on plain arrays ------------------------------------------------------------------------

@@ -167,6 +167,23 @@ def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
     assert checked >= 3  # stances where the mocap skates more than 2 cm
 
 
+def test_the_swing_clearance_is_gone_its_lead_before_touchdown(demo_cleaner):
+    """The generated walk's swinging feet come within the clearance of the floor in their last two
+    frames before a touchdown, and are lifted there by default; with a lead of one frame the lift
+    is gone in the last frame and smaller in the one before (the ramp ends a frame earlier)."""
+    planner = demo_cleaner.simulation.planner
+    down = planner.foot_down["left"]
+    f = int((np.flatnonzero(down[1:] & ~down[:-1]) + 1)[1])
+    before = [planner._lift_height("left", 0, k) for k in (f - 2, f - 1)]
+    planner.settings = {**planner.settings, "clearance_lead": 1 / demo_cleaner.reference.fps}
+    try:
+        led = [planner._lift_height("left", 0, k) for k in (f - 2, f - 1)]
+    finally:
+        planner.settings = {**planner.settings, "clearance_lead": 0.0}
+    assert min(before) > 0.005  # [m]
+    assert led[1] == 0.0 and 0.0 < led[0] < before[0]
+
+
 def test_planner_switch_chooses_pure_tracking():
     motion = procedural_walk(seconds=1.0)
     off = Cleaner(motion, CleanSettings(planner=None))

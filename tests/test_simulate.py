@@ -117,6 +117,20 @@ def test_no_point_pushes_from_above_the_force_gate_and_the_report_says_from_wher
     assert support == result.support
 
 
+def test_the_report_times_every_scheduled_touchdown(simulated):
+    """Each touchdown of the schedule is either timed (within the window) or counted as missed."""
+    cleaner, _ = simulated
+    result = cleaner.result()
+    landed = result.report(metrics=False)["touchdowns"]
+    scheduled = sum(
+        int((result.schedule.foot(side).active[1:] & ~result.schedule.foot(side).active[:-1]).sum())
+        for side in ("left", "right")
+    )
+    assert landed["count"] == scheduled > 0 and 0 <= landed["missed"] <= scheduled
+    window = 0.3 * result.reference.fps  # presets/metrics/default.toml touchdown_window
+    assert abs(landed["mean_delay_frames"]) <= landed["max_delay_frames"] + window <= 2 * window
+
+
 @pytest.mark.parametrize(("fps", "substeps"), [(30, 8), (60, 4), (120, 2), (24, 10), (25, 10), (240, 1)])
 def test_the_substeps_a_frame_meet_the_step_rate(fps, substeps):
     assert substeps_per_frame(240.0, fps) == substeps

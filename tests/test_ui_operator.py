@@ -28,7 +28,7 @@ from foot_contact_physics.addon.contact_strip import (  # noqa: E402
     SOURCE_KEY,
     read_track,
 )
-from foot_contact_physics.addon.operators import CleanRun, report_line, start_job  # noqa: E402
+from foot_contact_physics.addon.operators import CleanRun, report_line, start_job, touchdown_line  # noqa: E402
 from foot_contact_physics.addon.overlay import RESULTS, frame_lines  # noqa: E402
 from foot_contact_physics.core.motion import Motion, Skeleton  # noqa: E402
 from foot_contact_physics.core.procedural_walk import procedural_walk, walk_skeleton  # noqa: E402
@@ -314,6 +314,15 @@ def test_bad_input_is_one_error_line_and_changes_nothing(walk):
     _one_line_error("missing role")
     assert data_state() == before
     assert bare.animation_data is None
+
+
+def test_the_touchdown_line_says_late_early_or_on_time_and_the_missed():
+    r = {"touchdowns_count": 12, "touchdowns_mean_delay_frames": 1.42, "touchdowns_max_delay_frames": 3.0}
+    late = touchdown_line(r | {"touchdowns_missed": 0})
+    assert late == "12 touchdowns 1.4 frames late on average (latest +3)"
+    early = touchdown_line(r | {"touchdowns_mean_delay_frames": -0.6, "touchdowns_missed": 2})
+    assert early == "12 touchdowns 0.6 frames early on average (latest +3), 2 never down"
+    assert "on time" in touchdown_line(r | {"touchdowns_mean_delay_frames": 0.2, "touchdowns_missed": 0})
 
 
 def test_the_report_line_names_end_drifts_and_solver_fallbacks():
