@@ -19,7 +19,8 @@ source's layout (`addon/bvh_export.export_bvh`, as `footcontact clean` does); th
 source and each cleaned file (its ground and "low" frames are the source's). One table per case:
 "source -> cleaned" per judge metric, the simulation's re-syncs (frames reset to the reference) and
 the % of its vertical ground impulse pushed from above the case's touch tolerance (ours,
-`core.metrics.ground_support`: a foot that carries the body from there floats).
+`core.metrics.ground_support`: a foot that carries the body from there floats) and its feet's mean
+delay against the mocap's touchdowns (`core.metrics.touchdown_delays`).
 `--only-clips` limits a case to clips whose names contain one of the words (e.g. "turn"); `--plots
 DIR` also writes each clean's report figures (`CleanResult.write_plots`) to DIR/<clip>/<case>_*.png.
 """
@@ -95,13 +96,14 @@ def clip_table(name: str, ours: dict, raw: dict, judge: dict, seconds: float) ->
 
 @dataclasses.dataclass(frozen=True)
 class Cleaned:
-    """One clean: the BVH written, its re-syncs, wall seconds (clean and export) and where its
-    ground force pushed from (`CleanResult.support`, core/metrics.py `ground_support`)."""
+    """One clean: the BVH written, its re-syncs, wall seconds (clean and export), where its ground
+    force pushed from and when its feet landed (`CleanResult.support` and `.touchdowns`)."""
 
     path: Path
     resyncs: int
     seconds: float
     support: dict[str, float]
+    touchdowns: dict[str, float]
 
 
 def clean_cases(
@@ -132,7 +134,8 @@ def clean_cases(
         path = out_dir / f"{clip.stem}.{case}.bvh"
         export_bvh(result.motion, modes, path, source_channel_layout(clip))
         seconds = time.perf_counter() - start
-        done[case] = Cleaned(path, len(result.simulation.resynced), seconds, result.support)
+        resyncs = len(result.simulation.resynced)
+        done[case] = Cleaned(path, resyncs, seconds, result.support, result.touchdowns)
         if plots is not None:
             _write_plots(result, plots / clip.stem, case, f"{clip.stem} ({case})")
     return done
@@ -158,18 +161,23 @@ def _write_plots(result, out_dir: Path, case: str, title: str) -> None:
 
 def case_table(case: str, rows: list[tuple[str, dict, dict, Cleaned]]) -> str:
     """rows: (clip, judge on source, judge on cleaned, the clean). The last columns but one are
-    ours: the re-syncs, and the % of the ground force pushed from above the touch tolerance."""
+    ours: the re-syncs, the % of the ground force pushed from above the touch tolerance, and the
+    touchdowns' mean delay [frames] (missed ones in brackets)."""
     head = " | ".join((*CLEANED_ROWS, "rms_local_mm"))
     lines = [
         f"### {case}: judge on source -> cleaned",
         "",
-        f"| clip | frames | {head} | re-syncs | pushed from above the floor % | clean s |",
-        "|---|" + "---:|" * (len(CLEANED_ROWS) + 5),
+        f"| clip | frames | {head} | re-syncs | pushed from above the floor % | touchdown delay frames |"
+        " clean s |",
+        "|---|" + "---:|" * (len(CLEANED_ROWS) + 6),
     ]
     for name, source, cleaned, clean in rows:
         cells = [f"{source[k]:.2f} -> {cleaned[k]:.2f}" for k in CLEANED_ROWS]
         cells.append(f"{cleaned['rms_local_mm']:.1f}")
-        cells += [str(clean.resyncs), f"{clean.support['above_touch_pct']:.0f}", f"{clean.seconds:.1f}"]
+        landed = clean.touchdowns
+        delay = f"{landed['mean_delay_frames']:+.1f}" + (f" ({landed['missed']})" if landed["missed"] else "")
+        above = f"{clean.support['above_touch_pct']:.0f}"
+        cells += [str(clean.resyncs), above, delay, f"{clean.seconds:.1f}"]
         lines.append(f"| {name} | {source['frames']} | {' | '.join(cells)} |")
     return "\n".join(lines)
 
