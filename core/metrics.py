@@ -30,9 +30,10 @@ floor); above_full_pct, the % pushed from higher than `gap_full`, where the gate
 A foot that carries the body from a centimetre up is a foot that floats, and one that can turn or
 slide as in the air.
 Touchdowns of a simulation against its schedule (`touchdown_delays`): per scheduled touchdown of a
-foot, the frames from it to the first frame within `touchdown_window` [s] of it in which the foot's
-lowest plate point is within the touch tolerance of the ground (negative: it lands early), and the
-touchdowns with no such frame there (missed: the foot hovers or never comes down).
+foot, the frames from it to the one in which the foot's lowest plate point comes within the touch
+tolerance of the ground, searched from the last frame it was in the air before the touchdown to
+`touchdown_window` [s] after it (negative: it lands early), and the touchdowns with no such frame
+there (missed: the foot hovers or never comes down).
 
 Tracking, between two trajectories on the same frames, over the model's joint centres (free flyer
 included): rms_pos_mm (world positions), rms_local_mm (each frame's root position removed) and
@@ -156,15 +157,20 @@ def ground_support(
 def touchdown_delays(
     height: np.ndarray, down: np.ndarray, tolerance: float, window: int
 ) -> tuple[list[int], int]:
-    """Per touchdown of `down` (F,) bool (a frame down after one up), the frames from it to the first
-    frame within `window` frames of it (either side) where `height` (F,) [m above the ground] is at
-    most `tolerance`; and how many touchdowns have none there."""
+    """Per touchdown of `down` (F,) bool (a frame down after one up), the frames from it to the frame
+    where the foot lands: the first within `window` frames after it, or before it since the foot was
+    last in the air, where `height` (F,) [m above the ground] is at most `tolerance` (a foot down
+    through the window before the touchdown counts as `window` early); and how many touchdowns have
+    none there."""
     delays, missed = [], 0
     for f in np.flatnonzero(down[1:] & ~down[:-1]) + 1:
         start = max(0, f - window)
-        near = np.flatnonzero(height[start : f + window + 1] <= tolerance)
-        if len(near):
-            delays.append(int(start + near[0] - f))
+        touching = height[start : f + window + 1] <= tolerance
+        airborne = np.flatnonzero(~touching[: f - start + 1])  # up to the touchdown
+        first = airborne[-1] + 1 if len(airborne) else 0
+        landed = np.flatnonzero(touching[first:])
+        if len(landed):
+            delays.append(int(start + first + landed[0] - f))
         else:
             missed += 1
     return delays, missed

@@ -132,17 +132,20 @@ def test_ground_support_weighs_each_push_by_its_height():
     assert set(ground_support(np.zeros((2, 3, 3)), positions, 0.0, 0.005, 0.01).values()) == {0.0}
 
 
-def test_touchdown_delays_count_frames_to_the_first_touch_either_side():
-    """Three touchdowns (frames 3, 10, 17): the first foot touches 2 frames late, the second 1 frame
-    early, the third not within the 3-frame window (missed)."""
-    down = np.zeros(22, bool)
-    down[3:7] = down[10:14] = down[17:21] = True
-    height = np.full(22, 0.05)
+def test_touchdown_delays_count_frames_to_the_landing():
+    """Four touchdowns (frames 3, 10, 17, 25): the first foot lands 2 frames late, the second 1
+    frame early, the third not within the 3-frame window (missed), and the fourth 1 frame late
+    although the foot still touched 2 frames before it (the end of its last stance, not a landing)."""
+    down = np.zeros(30, bool)
+    down[3:7] = down[10:14] = down[17:21] = down[25:29] = True
+    height = np.full(30, 0.05)
     height[5:7] = 0.004  # 2 after the first
     height[9:14] = 0.0  # from 1 before the second
-    height[21] = 0.0  # 4 after the third: outside the window
+    height[21:24] = 0.0  # 4 after the third: outside its window; then 2 before the fourth
+    height[26:29] = 0.0  # 1 after the fourth
     delays, missed = touchdown_delays(height, down, 0.005, 3)
-    assert delays == [2, -1] and missed == 1
+    assert delays == [2, -1, 1] and missed == 1
+    assert touchdown_delays(np.zeros(30), down, 0.005, 3) == ([-3, -3, -3, -3], 0)  # never in the air
 
 
 # -- balance on plain arrays ------------------------------------------------------------------------
