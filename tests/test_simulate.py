@@ -11,6 +11,7 @@ from conftest import MOCAP_DIR
 from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.scene_import import load_armature
 from foot_contact_physics.core.footstep_planner import load_planner_settings
+from foot_contact_physics.core.metrics import metric_settings
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
 from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.procedural_walk import procedural_walk
@@ -127,8 +128,8 @@ def test_the_report_times_every_scheduled_touchdown(simulated):
         for side in ("left", "right")
     )
     assert landed["count"] == scheduled > 0 and 0 <= landed["missed"] <= scheduled
-    window = 0.3 * result.reference.fps  # presets/metrics/default.toml touchdown_window
-    assert abs(landed["mean_delay_frames"]) <= landed["max_delay_frames"] + window <= 2 * window
+    window = round(metric_settings()["touchdown_window"] * result.reference.fps)
+    assert -window <= landed["mean_delay_frames"] <= landed["max_delay_frames"] <= window
 
 
 @pytest.mark.parametrize(("fps", "substeps"), [(30, 8), (60, 4), (120, 2), (24, 10), (25, 10), (240, 1)])
