@@ -5,7 +5,7 @@ touches the floor or sinking, and with Case 4 (no pivot cones, feet free to slid
 slides, on the floor. What does not hold yet, and is not asserted: Case 1 turns the foot with its
 lowest point 5-10 mm up (above the touch tolerance, where its cones are off, inside the band where
 it may still push) rather than on the floor, and Case 2, which should block the turn, lifts its
-loaded foot the same way and turns too (README, "The pivot claim")."""
+loaded foot the same way and turns too (docs/findings.md, "The pivot claim")."""
 
 from bench_pivot import measure
 

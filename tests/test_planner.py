@@ -234,7 +234,7 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     with the planner the left foot lands further left and no fall is added within a second; pure
     tracking falls. (At the issue's 40 N s the body drifts more than the fall distance, 35 cm, from
     the mocap's path within the second while it steps; run on to the clip's end, pushes from 10 N s
-    sideways end in a re-sync: README, "Balance".)"""
+    sideways end in a re-sync: docs/findings.md, "Balance terms and capture steps".)"""
     motion = walk(None)
     frame = push_frame(motion)
     left = direction(motion, frame, sideways=True)
