@@ -146,7 +146,7 @@ def _clean(args: argparse.Namespace) -> int:
             frames=args.frames,
             character=character_preset(args.preset),
             simulation=simulation_preset(args.simulation),
-            planner=None if args.no_planner else "default",
+            planner=not args.no_planner,
         )
         return run_batch(
             args.paths, settings, args.output, args.out_dir, args.jobs, args.report, debug=args.debug

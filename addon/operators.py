@@ -95,7 +95,7 @@ def start_job(context: bpy.types.Context) -> CleanJob:
         blend_frames=settings.blend_frames,
         character={"sex": settings.sex.lower()},
         simulation=settings.simulation_preset.strip() or "default",
-        planner="default" if settings.use_planner else None,
+        planner=settings.use_planner,
     )
     _check_writable(obj, motion)
     cleaner = Cleaner(motion, clean, segment_inertias=mesh_inertias(obj))

@@ -113,7 +113,7 @@ def main() -> None:
     parser.add_argument("--no-planner", action="store_true")
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     args = parser.parse_args()
-    planner = None if args.no_planner else "default"
+    planner = not args.no_planner
     print(f"{machine_line()}\nplanner: {planner or 'off'}; simulation: {args.simulation}\n")
     columns = (
         "turn frames",

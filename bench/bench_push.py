@@ -42,7 +42,7 @@ WINDOW = 1.0  # [s] after the push: the recovering steps
 
 
 def pushed(
-    motion: Motion, planner: str | None, frame: int, impulse: np.ndarray, simulation: str = "default"
+    motion: Motion, planner: bool, frame: int, impulse: np.ndarray, simulation: str = "default"
 ) -> Cleaner:
     """The clean (simulation preset `simulation`) simulated to `frame`, pushed by `impulse` [N s,
     world] there, and run the window on (`advance` it further to the end for its result)."""
@@ -56,7 +56,7 @@ def pushed(
 
 def resyncs_after(
     motion: Motion,
-    planner: str | None,
+    planner: bool,
     frame: int,
     impulse: np.ndarray,
     to_end: bool = False,
@@ -71,7 +71,7 @@ def resyncs_after(
 
 def _resynced_in_window_and_to_end(
     motion: Motion,
-    planner: str | None,
+    planner: bool,
     frame: int,
     impulse: np.ndarray,
     to_end: bool,
@@ -89,7 +89,7 @@ def _resynced_in_window_and_to_end(
 
 
 def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
-    cleaner = Cleaner(motion, CleanSettings(planner=None))
+    cleaner = Cleaner(motion, CleanSettings(planner=False))
     q = cleaner.reference.q
     forward = q[min(frame + 5, len(q) - 1), :2] - q[max(frame - 5, 0), :2]
     forward /= np.linalg.norm(forward)
@@ -114,7 +114,7 @@ def largest(args: tuple) -> tuple[str, bool, float, bool, float]:
         counting = counting and rest <= whole
         to_end = float(j) if counting else to_end
     at_40 = bool(survived[int(np.flatnonzero(IMPULSES == 40.0)[0])])
-    return ("sideways" if sideways else "forward", planner is not None, _below(survived), at_40, to_end)
+    return ("sideways" if sideways else "forward", planner, _below(survived), at_40, to_end)
 
 
 def _below(survived: list[bool]) -> float:
@@ -125,7 +125,7 @@ def _below(survived: list[bool]) -> float:
 
 def push_frame(motion: Motion) -> int:
     """The left foot's first lift-off after one second."""
-    cleaner = Cleaner(motion, CleanSettings(planner=None))
+    cleaner = Cleaner(motion, CleanSettings(planner=False))
     down = cleaner.schedule.foot("left").active
     start = int(motion.fps)
     lifts = np.flatnonzero(down[start - 1 : -1] & ~down[start:]) + start
@@ -140,7 +140,7 @@ def main() -> None:
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     a = parser.parse_args()
     frame = a.frame if a.frame is not None else push_frame(walk(a.clip))
-    runs = [(a.clip, p, frame, side, a.simulation) for p in ("default", None) for side in (False, True)]
+    runs = [(a.clip, p, frame, side, a.simulation) for p in (True, False) for side in (False, True)]
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = list(pool.map(largest, runs))
     print(machine_line())

@@ -111,7 +111,7 @@ def clean_cases(
     cases: list[str],
     out_dir: Path,
     plots: Path | None = None,
-    planner: str | None = "default",
+    planner: bool = True,
     simulation: str = "default",
     jitter: tuple[float, int] | None = None,
 ) -> dict[str, Cleaned]:
@@ -193,7 +193,7 @@ def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
         sources = {clip.name: pool.submit(run_judge, args.judge, clip) for clip in clips}
         judged = {}
         for clip in clips:
-            planner = None if args.no_planner else "default"
+            planner = not args.no_planner
             cleaned = clean_cases(clip, cases[clip.name], out_dir, args.plots, planner, args.simulation)
             for case, clean in cleaned.items():
                 judged[clip.name, case] = (pool.submit(run_judge, args.judge, clip, clean.path), clean)

@@ -61,9 +61,9 @@ class CleanSettings:
     fps: float | None = None  # frame-rate override
     frames: tuple[int, int] | None = None  # range to simulate; None: all
     simulation: str = "default"  # presets/simulation/<name>.toml
-    # presets/planner/<name>.toml (or a .toml file); "default": the one the simulation preset names
-    # (its `planner`, presets/planner/default.toml unless it says otherwise); None: pure tracking
-    planner: str | None = "default"
+    # the balance planner, with the settings the simulation preset names (its `planner`,
+    # presets/planner/default.toml unless it says otherwise); False: pure tracking
+    planner: bool = True
     rig_map: dict[str, str] | None = None
     # (F, 2) per frame of the motion and foot (left, right): +1 force contact, -1 force none, 0 auto
     contact_overrides: np.ndarray | None = None
@@ -175,10 +175,11 @@ class Cleaner:
         started = time.perf_counter()
         simulation = load_simulation_settings(s.simulation)
         planner = None
-        if s.planner is not None:
+        if s.planner:
             feet = {side: self.schedule.foot(side).active for side in FOOT_SIDES}
-            name = simulation["planner"] if s.planner == "default" else s.planner
-            planner = BalancePlanner(self.character, self.reference, feet, load_planner_settings(name))
+            planner = BalancePlanner(
+                self.character, self.reference, feet, load_planner_settings(simulation["planner"])
+            )
         self.simulation = Simulation(
             self.character,
             self.reference,

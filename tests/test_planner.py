@@ -186,7 +186,7 @@ def test_the_swing_clearance_is_gone_its_lead_before_touchdown(demo_cleaner):
 
 def test_planner_switch_chooses_pure_tracking():
     motion = procedural_walk(seconds=1.0)
-    off = Cleaner(motion, CleanSettings(planner=None))
+    off = Cleaner(motion, CleanSettings(planner=False))
     on = Cleaner(motion, CleanSettings())
     assert off.simulation.planner is None and on.simulation.planner is not None
     for cleaner in (off, on):
@@ -238,9 +238,9 @@ def test_a_sideways_push_is_caught_by_an_adjusted_step():
     motion = walk(None)
     frame = push_frame(motion)
     left = direction(motion, frame, sideways=True)
-    sim = pushed(motion, "default", frame, 30.0 * left).simulation
+    sim = pushed(motion, True, frame, 30.0 * left).simulation
     resynced = {f for f in sim.result.resynced if f >= frame}
-    assert resynced <= resyncs_after(motion, "default", frame, 0.0 * left)  # the push costs no fall
+    assert resynced <= resyncs_after(motion, True, frame, 0.0 * left)  # the push costs no fall
     landing = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
     shift = sim.planner.record.foot_shift[landing["frame"], 0]
     assert shift @ left[:2] > 0.05  # the step moved more than 5 cm the way of the push
@@ -259,10 +259,10 @@ def test_the_default_catches_the_issues_sideways_push_by_stepping_to_the_capture
     left = direction(motion, frame, sideways=True)
     landed = {}
     for simulation in ("default", "paper"):
-        unpushed = resyncs_after(motion, "default", frame, 0.0 * left, simulation=simulation)
-        survived = resyncs_after(motion, "default", frame, 40.0 * left, simulation=simulation) <= unpushed
+        unpushed = resyncs_after(motion, True, frame, 0.0 * left, simulation=simulation)
+        survived = resyncs_after(motion, True, frame, 40.0 * left, simulation=simulation) <= unpushed
         assert survived == (simulation == "default"), simulation
-        sim = pushed(motion, "default", frame, 30.0 * left, simulation).simulation
+        sim = pushed(motion, True, frame, 30.0 * left, simulation).simulation
         assert {f for f in sim.result.resynced if f >= frame} <= unpushed
         assert sim.planner.settings["capture_lateral"] == (1.0 if simulation == "default" else 0.0)
         touchdown = next(d for d in sim.planner.record.landings if d["side"] == "left" and d["frame"] > frame)
@@ -276,7 +276,7 @@ def test_a_forward_push_is_recovered_from_to_the_clips_end():
     motion = walk(None)
     frame = push_frame(motion)
     forward = direction(motion, frame, sideways=False)
-    for planner in ("default", None):
+    for planner in (True, False):
         unpushed = resyncs_after(motion, planner, frame, 0.0 * forward, to_end=True)
         assert resyncs_after(motion, planner, frame, 40.0 * forward, to_end=True) <= unpushed
 
@@ -291,7 +291,7 @@ def test_a_much_shorter_stride_lands_earlier_at_the_mocap_swing_speed():
     motion = walk(None)
     frame = push_frame(motion) + 4
     impulse = 60.0 * direction(motion, frame, sideways=False)
-    cleaner = pushed(motion, "default", frame, impulse, simulation="paper")
+    cleaner = pushed(motion, True, frame, impulse, simulation="paper")
     sim, planner = cleaner.simulation, cleaner.simulation.planner
     while not cleaner.done:
         cleaner.advance(50)

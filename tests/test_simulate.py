@@ -217,7 +217,7 @@ def test_a_fall_is_undone_from_where_the_drift_began():
     """The generated walk falls at its pivot turn without the planner and the default's balance
     terms (`paper`): the state re-syncs where the body began to drift (before the fall was seen)
     and no stored frame is as far off as a fall."""
-    cleaner = Cleaner(procedural_walk(seconds=6.0), CleanSettings(planner=None, simulation="paper"))
+    cleaner = Cleaner(procedural_walk(seconds=6.0), CleanSettings(planner=False, simulation="paper"))
     sim, fall = cleaner.simulation, cleaner.simulation.settings["fall"]
     progress = []
     while not cleaner.done:
