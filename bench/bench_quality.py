@@ -20,7 +20,8 @@ source and each cleaned file (its ground and "low" frames are the source's). One
 "source -> cleaned" per judge metric, the simulation's re-syncs (frames reset to the reference) and
 the % of its vertical ground impulse pushed from above the case's touch tolerance (ours,
 `core.metrics.ground_support`: a foot that carries the body from there floats) and its feet's mean
-delay against the mocap's touchdowns (`core.metrics.touchdown_delays`).
+delay against the mocap's touchdowns (`core.metrics.touchdown_delays`). Under each table, per clip,
+the frames it re-synced at and the falls and end drifts that made it (`resync_causes`).
 `--only-clips` limits a case to clips whose names contain one of the words (e.g. "turn"); `--plots
 DIR` also writes each clean's report figures (`CleanResult.write_plots`) to DIR/<clip>/<case>_*.png.
 """
@@ -102,6 +103,7 @@ class Cleaned:
     path: Path
     resyncs: int
     seconds: float
+    resynced: str  # the frames re-synced at, each with what caused it (`resync_causes`)
     support: dict[str, float]
     touchdowns: dict[str, float]
 
@@ -134,11 +136,28 @@ def clean_cases(
         path = out_dir / f"{clip.stem}.{case}.bvh"
         export_bvh(result.motion, modes, path, source_channel_layout(clip))
         seconds = time.perf_counter() - start
-        resyncs = len(result.simulation.resynced)
-        done[case] = Cleaned(path, resyncs, seconds, result.support, result.touchdowns)
+        sim = result.simulation
+        resynced = resync_causes(sim.resynced, sim.falls, sim.end_drifts, sim.failed)
+        done[case] = Cleaned(path, len(sim.resynced), seconds, resynced, result.support, result.touchdowns)
         if plots is not None:
             _write_plots(result, plots / clip.stem, case, f"{clip.stem} ({case})")
     return done
+
+
+def resync_causes(resynced: list[int], falls: list[int], end_drifts: list[int], failed: list[int]) -> str:
+    """The frames re-synced at, and what the simulation saw that made it re-sync (the frames a fall
+    was seen at, the clip's last frame for a drift still going there, steps the QP could not
+    solve), each list in the order met: e.g. "at 71, 77, 350; falls seen 100, 92; end drift"."""
+    if not resynced:
+        return "none"
+    parts = [f"at {', '.join(map(str, resynced))}"]
+    if falls:
+        parts.append(f"falls seen {', '.join(map(str, falls))}")
+    if end_drifts:
+        parts.append("end drift" + (f" x{len(end_drifts)}" if len(end_drifts) > 1 else ""))
+    if failed:
+        parts.append(f"failed steps {', '.join(map(str, failed))}")
+    return "; ".join(parts)
 
 
 def jittered(motion: Motion, amplitude: float, seed: int) -> Motion:
@@ -204,6 +223,8 @@ def main_cleaned(args: argparse.Namespace, clips: list[Path]) -> None:
                     future, clean = judged[clip.name, case]
                     rows.append((clip.stem, sources[clip.name].result(), future.result(), clean))
             print(case_table(case, rows), end="\n\n")
+            print("re-syncs:")
+            print("\n".join(f"- {name}: {clean.resynced}" for name, _, _, clean in rows), end="\n\n")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
