@@ -3,7 +3,7 @@
 numpy's OpenBLAS chooses its kernels by CPU at run time, so two machines round differently. The
 simulation must not turn that round-off into a different motion: the kick used to re-sync 7 times
 with AVX-512 kernels and 11 with AVX2 ones (a foot's weight switched at exactly zero height error,
-where every re-sync starts; docs/findings.md, "The default presets")."""
+where every re-sync starts; docs/findings.md, "The same result on every machine")."""
 
 from __future__ import annotations
 
