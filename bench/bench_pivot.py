@@ -114,7 +114,7 @@ def main() -> None:
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     args = parser.parse_args()
     planner = not args.no_planner
-    print(f"{machine_line()}\nplanner: {planner or 'off'}; simulation: {args.simulation}\n")
+    print(f"{machine_line()}\nplanner: {'on' if planner else 'off'}; simulation: {args.simulation}\n")
     columns = (
         "turn frames",
         "ref yaw deg",

@@ -103,7 +103,7 @@ class Cleaned:
     path: Path
     resyncs: int
     seconds: float
-    resynced: str  # the frames re-synced at, each with what caused it (`resync_causes`)
+    resynced: str  # the frames re-synced at and the falls and end drifts that made them (`resync_causes`)
     support: dict[str, float]
     touchdowns: dict[str, float]
 
