@@ -75,7 +75,7 @@ def touching_slip(site: np.ndarray, ground: float, tolerance: float) -> float:
     return float(np.linalg.norm(np.diff(site[:, :2], axis=0), axis=1)[both].sum())
 
 
-def measure(case: str, planner: str | None, simulation: str = "default") -> dict:
+def measure(case: str, planner: bool, simulation: str = "default") -> dict:
     motion, (first, last) = pivot_clip()
     cleaner = Cleaner(motion, CleanSettings(case=case, planner=planner, simulation=simulation))
     sim = cleaner.simulation

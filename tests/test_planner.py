@@ -175,11 +175,12 @@ def test_the_swing_clearance_is_gone_its_lead_before_touchdown(demo_cleaner):
     down = planner.foot_down["left"]
     f = int((np.flatnonzero(down[1:] & ~down[:-1]) + 1)[1])
     before = [planner._lift_height("left", 0, k) for k in (f - 2, f - 1)]
-    planner.settings = {**planner.settings, "clearance_lead": 1 / demo_cleaner.reference.fps}
+    saved = planner.settings
+    planner.settings = {**saved, "clearance_lead": 1 / demo_cleaner.reference.fps}
     try:
         led = [planner._lift_height("left", 0, k) for k in (f - 2, f - 1)]
     finally:
-        planner.settings = {**planner.settings, "clearance_lead": 0.0}
+        planner.settings = saved
     assert min(before) > 0.005  # [m]
     assert led[1] == 0.0 and 0.0 < led[0] < before[0]
 
