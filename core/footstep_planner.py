@@ -127,12 +127,7 @@ class BalancePlanner:
         self._decided: dict[tuple[str, int], int] = {}  # (side, lift) of steps timed -> their last frame
         self._saved: dict[tuple[str, int], tuple] = {}  # per retimed step: what it overwrote
         self.flight = ~(self.foot_down["left"] | self.foot_down["right"])
-        self.ik = LegIK(
-            model,
-            {side: character.segment(f"{side}_foot").frame_id for side in SIDES},
-            {side: model.getJointId(f"{side}_hip") for side in SIDES},
-            **s["ik"],
-        )
+        self.ik = LegIK.of(character, SIDES, s["ik"])
         self._pivots = {side: (character.feet[side].toe, character.feet[side].heel) for side in SIDES}
         self._reference_kinematics()
         ground = character.ground_height

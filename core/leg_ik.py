@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .character import Character
 from .point_kinematics import support_columns
 
 
@@ -70,6 +71,18 @@ class LegIK:
                 dv[cols] = vt.T @ (sv / (sv * sv + lam2) * (u.T @ (err * self.weights)))
             q = pin.integrate(m, q, dv)
         return q
+
+    @classmethod
+    def of(cls, character: Character, sides: tuple[str, ...], settings: dict) -> LegIK:
+        """The IK of `character`'s feet on `sides` ("left", "right"), with the planner preset's
+        `[ik]` settings."""
+        model = character.model
+        return cls(
+            model,
+            {side: character.segment(f"{side}_foot").frame_id for side in sides},
+            {side: model.getJointId(f"{side}_hip") for side in sides},
+            **settings,
+        )
 
     def placements(self, q: np.ndarray) -> dict[str, pin.SE3]:
         """World placements of the feet at q."""

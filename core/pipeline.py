@@ -22,8 +22,10 @@ import numpy as np
 from .character import Character, build_character
 from .contact_cases import build_layout, load_case
 from .contact_schedule import ContactSchedule, detect_contacts
+from .foot_settle import SettleRecord, settle_feet
 from .footstep_planner import BalancePlanner, Retiming, load_planner_settings
 from .input_checks import check_motion, floor_frames, pass_through
+from .leg_ik import LegIK
 from .metrics import (
     before_after,
     ground_support,
@@ -88,6 +90,7 @@ class CleanResult:
     # `metrics.touchdown_delays` of the result against the schedule: count, mean and latest delay
     # [frames], missed
     touchdowns: dict[str, float] = field(default_factory=dict)
+    settled: SettleRecord | None = None  # how far core/foot_settle.py moved the feet (None: off)
 
     def metrics(self) -> dict:
         """Before (the reference) and after (the simulation) on the same frames, and the tracking
@@ -133,6 +136,8 @@ class CleanResult:
             "max_cone_violation": float(sim.cone_violation.max()),
             "ground_support": dict(self.support),  # where the ground pushes from (core/metrics.py)
             "touchdowns": dict(self.touchdowns),  # when the feet land against the schedule
+            # how far the loaded feet were moved onto the floor after the simulation (core/foot_settle.py)
+            "settled_feet": self.settled.summary() if self.settled is not None else None,
             "mean_iterations_per_frame": float(sim.iterations.mean()),
             "seconds": self.seconds,
             **({"metrics": _plain(self.metrics())} if metrics else {}),
@@ -190,6 +195,7 @@ class Cleaner:
             passive=np.isin(np.arange(clip.n_frames) + clip.frame_start, self.floor),
             positions=positions,
         )
+        self.positions = positions  # (F, P, 3) the reference's contact points [m, world]
         self.seconds["planner"] = time.perf_counter() - started
         self.seconds["simulate"] = 0.0
 
@@ -213,9 +219,10 @@ class Cleaner:
             raise RuntimeError("the simulation has not reached the last frame")
         started = time.perf_counter()
         sim = self.simulation
+        q, settled = self._settled() if sim.settings["settle"]["enabled"] else (sim.result.q, None)
         blend = round(sim.settings["resync_blend"] * self.reference.fps)
         q, blended = blended_into_resyncs(
-            self.character.model, sim.result.q, self.reference.q, sim.result.resynced, blend
+            self.character.model, q, self.reference.q, sim.result.resynced, blend
         )
         simulated = motion_from_configurations(self.character, self.clip, q)
         motion = _splice(self.source, simulated, self.first_frame, self.settings.blend_frames)
@@ -234,6 +241,34 @@ class Cleaner:
             [] if self.simulation.planner is None else list(self.simulation.planner.record.retimed),
             self._ground_support(),
             self._touchdowns(q),
+            settled,
+        )
+
+    def _settled(self) -> tuple[np.ndarray, SettleRecord]:
+        """The simulated configurations with their standing feet settled (core/foot_settle.py), on
+        the schedule the simulation ran (the planner's retimed steps included)."""
+        sim, ground = self.simulation, self.character.ground_height
+        layout, result = sim.layout, sim.result
+        side_of_point = np.array([FOOT_SIDES.index(p.foot) for p in layout.points])
+        feet = side_of_point[layout.force_points]
+        mocap = self.positions[:, layout.force_points, 2] - ground
+        reference_lowest = np.stack([mocap[:, feet == k].min(axis=1) for k in range(len(FOOT_SIDES))], axis=1)
+        down = np.stack(
+            [sim.active[:, side_of_point == k].any(axis=1) for k in range(len(FOOT_SIDES))], axis=1
+        )
+        ik = LegIK.of(self.character, FOOT_SIDES, load_planner_settings(sim.settings["planner"])["ik"])
+        return settle_feet(
+            result.q,
+            result.forces,
+            result.force_positions - np.array([0.0, 0.0, ground]),
+            feet,
+            down,
+            reference_lowest,
+            ik,
+            FOOT_SIDES,
+            self.character.total_mass,
+            self.reference.fps,
+            sim.settings["settle"],
         )
 
     def _touchdowns(self, q: np.ndarray) -> dict[str, float]:

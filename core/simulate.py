@@ -29,6 +29,7 @@ import pinocchio as pin
 from .character import Character
 from .com_path import supported_com_path
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
+from .foot_settle import SETTLE_SCHEMA
 from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
 from .point_kinematics import body_placements, point_tracks, transform_points
@@ -50,6 +51,7 @@ SIMULATION_SCHEMA = {
     },
     "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
     "resync_blend": Field(float, low=0.0),
+    "settle": SETTLE_SCHEMA,
 }
 
 

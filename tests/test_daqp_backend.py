@@ -112,7 +112,8 @@ def test_a_daqp_step_meets_every_row_without_the_polish():
 @pytest.mark.skipif(not (MOCAP_DIR / "bandai_1_walk_normal_001.bvh").exists(), reason="shared mocap absent")
 def test_daqp_cleans_a_walk_as_osqp_does(tmp_path: Path):
     """The Bandai walk's first 60 frames: no relaxed step, every cone row met, no re-sync, and the
-    same motion as OSQP's to within a millimetre at every joint."""
+    same simulated motion as OSQP's to within a millimetre at every joint (before the feet are
+    settled, which reads the forces against thresholds: tests/test_foot_settle.py)."""
     from foot_contact_physics.addon.action_io import read_motion
     from foot_contact_physics.addon.scene_import import load_armature
     from foot_contact_physics.core.pipeline import CleanSettings, clean_motion
@@ -125,7 +126,7 @@ def test_daqp_cleans_a_walk_as_osqp_does(tmp_path: Path):
     report = exact.report(metrics=False)
     assert report["relaxed_frames"] == {} and report["resynced_frames"] == []
     assert report["max_cone_violation"] <= 0.0 and report["max_eom_residual"] < 1e-10
-    diff = exact.q - approximate.q
+    diff = exact.simulation.q - approximate.simulation.q
     assert np.abs(diff[:, :3]).max() < 1e-3 and np.abs(diff[:, 7:]).max() < 1e-2  # metres, radians
 
 
