@@ -16,6 +16,7 @@ from pathlib import Path
 
 import bpy
 
+from ..core.foot_settle import settled_line
 from ..core.pipeline import clean_motion
 from ..core.procedural_walk import procedural_walk
 from .action_io import read_motion, write_action
@@ -80,6 +81,8 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
         f"  {landed['count']} touchdowns, {landed['mean_delay_frames']:+.1f} frames from the mocap's on "
         f"average (latest {landed['max_delay_frames']:+.0f}), {landed['missed']} missed"
     )
+    if report["settled_feet"] is not None:
+        log(f"  {settled_line(report['settled_feet'])}")
     for path in (
         out_dir / "source.bvh",
         out_dir / "cleaned.bvh",

@@ -47,6 +47,7 @@ from .properties import FootContactSettings
 
 TICK_SECONDS = 0.05
 REPORT_KEY = "foot_contact_report"
+SETTLED = "settled_"  # prefix of the stored report's keys from core.foot_settle.SettleRecord.summary
 FPS_WARNING_KEY = "foot_contact_fps_warning"
 
 
@@ -99,8 +100,10 @@ def start_job(context: bpy.types.Context) -> CleanJob:
     )
     _check_writable(obj, motion)
     cleaner = Cleaner(motion, clean, segment_inertias=mesh_inertias(obj))
-    # CleanSettings names a simulation preset; the loop reads its step rate afresh every frame.
+    # CleanSettings names a simulation preset; the loop reads its step rate afresh every frame, the
+    # result its settle switch when the simulation is done.
     cleaner.simulation.settings["step_rate"] = settings.step_rate
+    cleaner.simulation.settings["settle"]["enabled"] = settings.settle_feet
     warning = frame_rate_warning(cleaner)
     return CleanJob(obj.name, source.name, cleaner, warning, settings.use_nla, time.perf_counter())
 
@@ -316,6 +319,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         "rms_local_mm": float(numbers["tracking"]["rms_local_mm"]),
         **{key: float(value) for key, value in report["ground_support"].items()},
         **{f"touchdowns_{key}": float(value) for key, value in report["touchdowns"].items()},
+        **{f"{SETTLED}{key}": float(value) for key, value in (report["settled_feet"] or {}).items()},
     }
 
 

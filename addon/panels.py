@@ -7,9 +7,10 @@ from typing import ClassVar
 
 import bpy
 
+from ..core.foot_settle import settled_line
 from ..core.rig import ROLE_KEYS
 from .contact_strip import OVERRIDES_KEY, SCHEDULE_KEY, read_track, shown_result, source_action
-from .operators import FPS_WARNING_KEY, REPORT_KEY, touchdown_line
+from .operators import FPS_WARNING_KEY, REPORT_KEY, SETTLED, touchdown_line
 from .overlay import RESULTS
 from .presets_menu import (
     AddCharacterPreset,
@@ -182,6 +183,7 @@ class AdvancedPanel(_SubPanel, bpy.types.Panel):
         layout.prop(settings, "step_rate")
         layout.prop(settings, "simulation_preset")
         layout.prop(settings, "use_planner")
+        layout.prop(settings, "settle_feet")
         layout.prop(settings, "blend_frames")
         layout.prop(settings, "use_nla")
 
@@ -214,6 +216,9 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
             )
         if r.get("touchdowns_count"):
             column.label(text=touchdown_line(r))
+        settled = {key[len(SETTLED) :]: value for key, value in r.items() if key.startswith(SETTLED)}
+        if settled:
+            column.label(text=settled_line(settled))
 
 
 CLASSES = (MainPanel, RigMapPanel, ContactsPanel, OverlayPanel, AdvancedPanel, ResultPanel)

@@ -46,6 +46,7 @@ _DEFAULT_MASS = _DEFAULT_CHARACTER["total_mass"]
 _DEFAULT_SEX = _DEFAULT_CHARACTER["sex"].upper()
 _DEFAULT_STEP_RATE = load_simulation_settings()["step_rate"]
 _STEP_RATE_FIELD = SIMULATION_SCHEMA["step_rate"]  # the UI's bounds are the preset's
+_DEFAULT_SETTLE = load_simulation_settings()["settle"]["enabled"]
 
 
 def case_description(identifier: str) -> str:
@@ -196,6 +197,13 @@ class FootContactSettings(bpy.types.PropertyGroup):
         description="Balance with the inverted pendulum and LQR: planted feet held where they land, "
         "swinging feet placed where balance needs them (off: pure tracking of the mocap)",
         default=True,
+    )
+    settle_feet: BoolProperty(
+        name="Settle Feet",
+        description="After the simulation, move the standing feet by their legs onto the floor (down "
+        "to the mocap's contact height where still) and back by what they slid, up to 1.5 cm (off: "
+        "the simulated feet as they are, which may carry the body from a little above the floor)",
+        default=_DEFAULT_SETTLE,
     )
     blend_frames: IntProperty(
         name="Blend Frames",

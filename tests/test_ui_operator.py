@@ -124,6 +124,7 @@ def test_clean_bakes_a_new_action_on_the_shared_clip(bandai, capfd):
 
     report = physics["foot_contact_report"]
     assert (report["first"], report["last"]) == (first, last)
+    assert report["settled_frames_pct"] > 0.0  # what the panel's settled-feet line reads
     info = capfd.readouterr().out
     assert "re-synced" in info and "skate" in info and "ZMP out" in info
     print(f"\nfootcontact.clean on {BANDAI}: {len(frames)} frames in {seconds:.2f} s")
@@ -230,6 +231,20 @@ def test_the_step_rate_reaches_the_simulation(walk):
     assert job.cleaner.simulation.settings["step_rate"] == 240.0
     job.cleaner.advance(1)
     assert job.cleaner.simulation.result.substeps == 8
+
+
+def test_the_settle_switch_reaches_the_result(walk):
+    """The sidebar's Settle Feet (default the preset's: on) decides whether the result's feet are
+    settled; off, the baked motion is the simulation's and the stored report has no settled feet."""
+    settings = bpy.context.scene.foot_contact
+    assert settings.settle_feet is load_simulation_settings()["settle"]["enabled"] is True
+    settings.settle_feet = False
+    job = start_job(bpy.context)
+    job.cleaner.advance(job.cleaner.reference.n_frames)
+    result = job.cleaner.result()
+    assert result.settled is None
+    simulated = [f for f in range(len(result.q)) if f not in result.blended]
+    np.testing.assert_array_equal(result.q[simulated], result.simulation.q[simulated])
 
 
 def test_custom_range_to_an_nla_strip(walk):
