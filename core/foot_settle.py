@@ -15,10 +15,12 @@ weights; a point pushes above `point_load` body weights. Through each stance:
   mocap's own floor contact; never below the floor, never up), by the share 1 - v / `still_speed`
   of the way (v that stillest point's speed [m/s]): a foot that is still moving is not pressed onto
   the floor, where it would read as sliding on it (0: all the way, always).
-Outside the stances the translations fade by smoothsteps (slow while the foot is low): the
-horizontal one over the whole gap to the next stance's, the vertical one within `ramp` seconds of
-each stance (across a gap of at most twice that, from one stance's to the next's). The body's
-centre of mass moves by the legs' share of the translations only. Frames world, lengths metres.
+A stance is cut where the state was re-synced to the reference (its jump is no slide: the hold
+starts again from nothing). Outside the stances the translations fade by smoothsteps (slow while
+the foot is low): the horizontal one over the whole gap to the next stance's, the vertical one
+within `ramp` seconds of each stance (across a gap of at most twice that, from one stance's to the
+next's). The body's centre of mass moves by the legs' share of the translations only. Frames
+world, lengths metres.
 """
 
 from __future__ import annotations
@@ -85,6 +87,7 @@ def settle_feet(
     force_foot: np.ndarray,
     down: np.ndarray,
     reference_lowest: np.ndarray,
+    restarts: list[int],
     ik: LegIK,
     sides: tuple[str, ...],
     body_mass: float,
@@ -95,14 +98,19 @@ def settle_feet(
     `positions` (F, Pf, 3) [m, world, the floor at z = 0] of the force points at q; `force_foot`
     (Pf,) indexes `sides` (S), whose feet `ik` moves; `down` (F, S) is the contact schedule and
     `reference_lowest` (F, S) [m above the floor] the reference's lowest force point, per side;
-    `body_mass` [kg], `fps` [1/s]."""
+    a stance is cut at each of the `restarts` (frames where the state was reset to the reference,
+    so that no slide is read across the jump); `body_mass` [kg], `fps` [1/s]."""
     load = forces[..., 2] / (body_mass * GRAVITY)  # [body weights]
     ramp = max(1, round(settings["ramp"] * fps))
     shift = np.zeros((len(q), len(sides), 3))
     for k in range(len(sides)):
         mine = force_foot == k
         standing = down[:, k] & (np.maximum(load[:, mine], 0.0).sum(axis=1) > settings["min_load"])
-        stances = [(first, end - 1) for first, end in spans(standing)]
+        stances = [
+            piece
+            for first, end in spans(standing)
+            for piece in _cut(first, end - 1, [r for r in restarts if first < r <= end - 1])
+        ]
         shift[:, k] = _stance_shift(
             load[:, mine], positions[:, mine], stances, reference_lowest[:, k], ramp, fps, settings
         )
@@ -134,14 +142,14 @@ def _stance_shift(
 ) -> np.ndarray:
     """(F, 3) translation of one foot through its `stances` (inclusive frame runs), 0 elsewhere:
     `load` (F, n) [body weights] of its points at `points` (F, n, 3) [m, the floor at 0], `target`
-    (F,) the height [m] its lowest point goes down to. Across a gap of at most 2 `ramp` frames the
-    horizontal hold carries on from the last stance."""
+    (F,) the height [m] its lowest point goes down to. Across a gap of 1 to 2 `ramp` frames the
+    horizontal hold carries on from the last stance (not from a stance cut at a restart)."""
     shift = np.zeros((len(load), 3))
     pushing = load > settings["point_load"]
     lowest = points[..., 2].min(axis=1)
     down_to = np.minimum(np.maximum(target, 0.0), np.maximum(lowest, 0.0))
     for i, (first, last) in enumerate(stances):
-        if i > 0 and first - stances[i - 1][1] - 1 <= 2 * ramp:  # a short gap: the hold carries on
+        if i > 0 and 1 <= first - stances[i - 1][1] - 1 <= 2 * ramp:  # a short gap: the hold carries on
             shift[first, :2] = shift[stances[i - 1][1], :2]
         for f in range(first, last + 1):
             still = 1.0
@@ -158,6 +166,13 @@ def _stance_shift(
                     still = max(0.0, 1.0 - np.linalg.norm(slide) * fps / settings["still_speed"])
             shift[f, 2] = (down_to[f] - lowest[f]) * still
     return shift
+
+
+def _cut(first: int, last: int, at: list[int]) -> list[tuple[int, int]]:
+    """The inclusive run first..last cut before each frame of `at` (sorted, within it): the pieces
+    are adjacent, so the gap filling leaves them as they are."""
+    starts = [first, *at]
+    return [(a, b - 1) for a, b in zip(starts, [*at, last + 1], strict=True)]
 
 
 def _fill_gaps(shift: np.ndarray, stances: list[tuple[int, int]], ramp: int) -> None:

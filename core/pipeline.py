@@ -264,6 +264,7 @@ class Cleaner:
             feet,
             down,
             reference_lowest,
+            sorted(set(result.resynced)),
             ik,
             FOOT_SIDES,
             self.character.total_mass,

@@ -4,6 +4,7 @@ legs alone, within the preset's limits, and the pass can be turned off."""
 import numpy as np
 import pinocchio as pin
 import pytest
+from bench_push import direction, push_frame, pushed, walk
 
 from foot_contact_physics.core.foot_settle import settled_line
 from foot_contact_physics.core.footstep_planner import load_planner_settings
@@ -89,6 +90,29 @@ def test_standing_feet_are_lowered_not_below_the_floor_and_slide_less(settled):
             for t in (after, before)
         ]
         assert slides[0] < 0.6 * slides[1], FOOT_SIDES[k]
+
+
+def test_the_hold_starts_again_at_a_resync():
+    """At a re-sync the simulated feet jump onto the mocap's: that jump is no slide to undo, so a
+    standing foot's hold starts again from nothing there (the straight generated walk pushed 60 N s
+    sideways with `paper`'s objective falls and is re-synced, as in test_simulate.py)."""
+    motion = walk(None)
+    frame = push_frame(motion)
+    cleaner = pushed(motion, True, frame, 60.0 * direction(motion, frame, sideways=True), simulation="paper")
+    while not cleaner.done:
+        cleaner.advance(50)
+    result = cleaner.result()
+    resynced = sorted(set(result.simulation.resynced))
+    assert resynced  # the test needs a re-sync
+    _, side = force_point_tracks(cleaner, result.simulation.q)
+    stand = standing(cleaner, side)
+    checked = 0
+    for r in resynced:
+        for k in range(2):
+            if stand[r, k]:
+                assert np.all(result.settled.shift[r, k, :2] == 0.0), (r, k)
+                checked += 1
+    assert checked  # a foot stood at a re-sync
 
 
 def test_settling_can_be_turned_off(tmp_path):
