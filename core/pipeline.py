@@ -3,6 +3,7 @@
     Motion --input checks, rig--> RigMap --model--> Character --reference--> q_ref, v_ref, a_ref
       --schedule--> contacts (detected, then the user's per-foot overrides)
       --planner (IPC/LQR footsteps, optional)--simulate--> q_sim
+      --foot_settle (standing feet onto the floor, leg IK; optional)--> q
       --pose_from_model--> cleaned Motion (same skeleton; frames outside the range untouched,
         blended in and out at its edges; frames on the floor the source's) + report
 
@@ -80,7 +81,9 @@ class CleanResult:
     reference: Reference
     schedule: ContactSchedule  # over the simulated range, after overrides
     simulation: SimulationResult
-    q: np.ndarray  # (F, nq) the result's configurations: the simulation's, blended into its re-syncs
+    # (F, nq) the result's configurations: the simulation's with its standing feet settled (unless
+    # the simulation preset's [settle] is off), blended into its re-syncs
+    q: np.ndarray
     blended: list[int]  # frames of q blended into a re-sync (not simulated as they are)
     first_frame: int  # index into `motion` of the first simulated frame
     seconds: dict[str, float]  # wall time per stage
@@ -93,7 +96,7 @@ class CleanResult:
     settled: SettleRecord | None = None  # how far core/foot_settle.py moved the feet (None: off)
 
     def metrics(self) -> dict:
-        """Before (the reference) and after (the simulation) on the same frames, and the tracking
+        """Before (the reference) and after (the result, `q`) on the same frames, and the tracking
         error between them: see core/metrics.py for every definition."""
         return before_after(self.character, self.reference.q, self.q, self.reference.fps, self.schedule)
 
@@ -136,7 +139,7 @@ class CleanResult:
             "max_cone_violation": float(sim.cone_violation.max()),
             "ground_support": dict(self.support),  # where the ground pushes from (core/metrics.py)
             "touchdowns": dict(self.touchdowns),  # when the feet land against the schedule
-            # how far the loaded feet were moved onto the floor after the simulation (core/foot_settle.py)
+            # how far the standing feet were moved after the simulation (core/foot_settle.py; None: off)
             "settled_feet": self.settled.summary() if self.settled is not None else None,
             "mean_iterations_per_frame": float(sim.iterations.mean()),
             "seconds": self.seconds,
