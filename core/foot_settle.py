@@ -15,10 +15,12 @@ weights; a point pushes above `point_load` body weights. Through each stance:
   mocap's own floor contact; never below the floor, never up), by the share 1 - v / `still_speed`
   of the way (v that stillest point's speed [m/s]): a foot that is still moving is not pressed onto
   the floor, where it would read as sliding on it (0: all the way, always).
-A stance is cut where the state was re-synced to the reference (its jump is no slide: the hold
-starts again from nothing). Outside the stances the translations fade by smoothsteps (slow while
-the foot is low): the horizontal one over the whole gap to the next stance's, the vertical one
-within `ramp` seconds of each stance (across a gap of at most twice that, from one stance's to the
+A leg near straight cannot lower its foot (its IK swings the foot along the arc about the hip
+instead): a foot that misses its move by more than `max_miss` is moved less (`_reach`). A stance
+is cut where the state was re-synced to the reference (its jump is no slide: the hold starts
+again from nothing). Outside the stances the translations fade by smoothsteps (slow while the foot
+is low): the horizontal one over the whole gap to the next stance's, the vertical one within
+`ramp` seconds of each stance (across a gap of at most twice that, from one stance's to the
 next's). The body's centre of mass moves by the legs' share of the translations only. Frames
 world, lengths metres.
 """
@@ -43,6 +45,7 @@ SETTLE_SCHEMA = {
     "max_hold": Field(float, low=0.0),
     "still_speed": Field(float, low=0.0),
     "ramp": Field(float, low=0.0),
+    "max_miss": Field(float, low=0.0),
 }
 
 
@@ -118,17 +121,41 @@ def settle_feet(
         shift[:, k, 2] = np.maximum(shift[:, k, 2], -positions[:, mine, 2].min(axis=1))  # not below the floor
     out, reached = q.copy(), np.zeros_like(shift)
     for f in np.flatnonzero(np.abs(shift).max(axis=(1, 2)) > 1e-5):
-        now = ik.placements(q[f])
-        targets = {
-            side: pin.SE3(now[side].rotation, now[side].translation + shift[f, k])
-            for k, side in enumerate(sides)
-            if np.abs(shift[f, k]).max() > 1e-5
-        }
-        out[f] = ik.solve(q[f], targets)
-        after = ik.placements(out[f])
-        for k, side in enumerate(sides):
-            reached[f, k] = after[side].translation - now[side].translation
+        out[f], reached[f] = _reach(ik, q[f], shift[f], sides, settings["max_miss"])
     return out, SettleRecord(shift, reached)
+
+
+def _reach(
+    ik: LegIK, q: np.ndarray, shift: np.ndarray, sides: tuple[str, ...], max_miss: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """q (nq,) with each side's foot moved by `shift` (S, 3) [m, world] as far as its leg reaches
+    it, and the moves made (S, 3). A leg near straight cannot lower its foot, and its IK then
+    swings it sideways instead: a side that misses its move by more than `max_miss` [m] is asked
+    for less, in turn: the part of the move that its leg made, the horizontal move alone, nothing."""
+    now = ik.placements(q)
+    asked = shift.copy()
+    stage = np.zeros(len(sides), dtype=int)  # 0 as asked, 1 the part made, 2 horizontal only, 3 none
+    while True:
+        targets = {
+            side: pin.SE3(now[side].rotation, now[side].translation + asked[k])
+            for k, side in enumerate(sides)
+            if np.abs(asked[k]).max() > 1e-5
+        }
+        moved_q = ik.solve(q, targets) if targets else q.copy()
+        after = ik.placements(moved_q)
+        moved = np.array([after[side].translation - now[side].translation for side in sides])
+        missed = np.linalg.norm(asked - moved, axis=1) > max_miss
+        if not missed.any():
+            return moved_q, moved
+        for k in np.flatnonzero(missed):  # stage 3 moves nothing, so it never misses
+            stage[k] += 1
+            if stage[k] == 1:
+                length = np.linalg.norm(asked[k])
+                asked[k] *= np.clip(moved[k] @ asked[k] / length, 0.0, length) / length
+            elif stage[k] == 2:
+                asked[k] = np.append(shift[k, :2], 0.0)
+            else:
+                asked[k] = 0.0
 
 
 def _stance_shift(

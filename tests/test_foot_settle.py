@@ -5,6 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from bench_push import direction, push_frame, pushed, walk
+from conftest import MOCAP_DIR
 
 from foot_contact_physics.core.foot_settle import settled_line
 from foot_contact_physics.core.footstep_planner import load_planner_settings
@@ -113,6 +114,37 @@ def test_the_hold_starts_again_at_a_resync():
                 assert np.all(result.settled.shift[r, k, :2] == 0.0), (r, k)
                 checked += 1
     assert checked  # a foot stood at a re-sync
+
+
+@pytest.fixture(scope="module")
+def kick():
+    """Bandai's kick: its stance legs are straight (98-100 % of their length) where its feet hover."""
+    path = MOCAP_DIR / "bandai_1_kick_normal_001.bvh"
+    if not path.is_file():
+        pytest.skip(f"mocap clip not found: {path}")
+    from foot_contact_physics.addon.action_io import read_motion
+    from foot_contact_physics.addon.scene_import import load_armature
+
+    cleaner = Cleaner(read_motion(load_armature(path)), CleanSettings())
+    while not cleaner.done:
+        cleaner.advance(50)
+    return cleaner, cleaner.result()
+
+
+def test_a_straight_leg_is_not_swung_sideways(kick):
+    """Where a leg cannot lower its foot, the foot is moved by at most what was asked, in its
+    direction: never sideways off it (by more than `max_miss`), never further down or up."""
+    cleaner, result = kick
+    limits = cleaner.simulation.settings["settle"]
+    asked, made = result.settled.shift, result.settled.reached
+    tolerance = limits["max_miss"] + 1e-3
+    across = np.stack([-asked[..., 1], asked[..., 0]], axis=-1)
+    length = np.linalg.norm(across, axis=-1, keepdims=True)
+    sideways = np.abs((made[..., :2] * np.divide(across, length, where=length > 0)).sum(axis=-1))
+    assert sideways[length[..., 0] > 1e-4].max() < tolerance
+    assert np.all(made[..., 2] >= np.minimum(asked[..., 2], 0.0) - tolerance)  # not further down
+    assert np.all(made[..., 2] <= np.maximum(asked[..., 2], 0.0) + tolerance)  # nor up
+    assert (np.linalg.norm(asked - made, axis=-1) > 0.01).any()  # the clip has feet it cannot reach
 
 
 def test_settling_can_be_turned_off(tmp_path):
