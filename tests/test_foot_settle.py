@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from bench_push import direction, push_frame, pushed, walk
-from conftest import MOCAP_DIR
+from test_planner import shared_clip_cleaner
 
 from foot_contact_physics.core.foot_settle import settled_line
 from foot_contact_physics.core.footstep_planner import load_planner_settings
@@ -119,13 +119,7 @@ def test_the_hold_starts_again_at_a_resync():
 @pytest.fixture(scope="module")
 def kick():
     """Bandai's kick: its stance legs are straight (98-100 % of their length) where its feet hover."""
-    path = MOCAP_DIR / "bandai_1_kick_normal_001.bvh"
-    if not path.is_file():
-        pytest.skip(f"mocap clip not found: {path}")
-    from foot_contact_physics.addon.action_io import read_motion
-    from foot_contact_physics.addon.scene_import import load_armature
-
-    cleaner = Cleaner(read_motion(load_armature(path)), CleanSettings())
+    cleaner = shared_clip_cleaner("bandai_1_kick_normal_001.bvh")
     while not cleaner.done:
         cleaner.advance(50)
     return cleaner, cleaner.result()
