@@ -58,6 +58,10 @@ def load_armature(path: str | Path, armature: str | None = None) -> bpy.types.Ob
 def check_bvh_numbers(path: Path) -> None:
     """ValueError naming the joint, channel and frame of the first NaN or infinite value in a BVH's
     motion: Blender's importer would silently key it as a zero rotation or offset."""
+    with open(path, encoding="utf-8", errors="replace") as text:
+        motion = text.read().partition("MOTION")[2].lower()
+    if "nan" not in motion and "inf" not in motion:  # the usual case: no per-word pass
+        return
     channels: list[tuple[str, str]] = []
     joint = ""
     with open(path, encoding="utf-8", errors="replace") as lines:
@@ -85,7 +89,9 @@ def check_bvh_numbers(path: Path) -> None:
 def _import(path: Path, suffix: str) -> set[str]:
     if suffix == ".blend":
         return bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    # the factory startup scene, emptied; unlike read_factory_settings it leaves the preferences
+    # and add-ons as they are (10 ms a file against 55)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     if suffix == ".bvh":
         return bpy.ops.import_anim.bvh(
             filepath=str(path), rotate_mode="NATIVE", update_scene_fps=True, update_scene_duration=True

@@ -213,15 +213,15 @@ def build_character(
         [_mean_rotation(quaternion_matrices(motion.rotations[:, b])) for b in range(len(sk.names))]
     )
     in_body = _bone_in_body(sk, segments, owner, offsets, mean_rot)
-    _set_placements(segments, sk, offsets, in_body, frames)
+    rotations = _set_placements(segments, sk, offsets, in_body, frames)  # (F, S, 3, 3) segment rotations
 
     neutral = _neutral_frames(segments)
     anatomy = _anatomical_axes(segments, neutral)
-    local = joint_rotations(segments, segment_rotations(segments, frames))
+    local = joint_rotations(segments, rotations)
     for i, s in enumerate(segments):
         s.axes = _joint_axes(s, local[:, i], (neutral[s.parent] @ s.placement)[:3, :3], anatomy)
 
-    grids, toe_in_foot = _foot_grids(segments, sk, frames, motion.fps, settings["foot"], scale)
+    grids, toe_in_foot = _foot_grids(segments, sk, frames, rotations, motion.fps, settings["foot"], scale)
     if segment_inertias is None:
         world_pieces = _table_pieces(
             segments, neutral, anatomy, grids, in_body, table, settings, stature, sk, scale
@@ -261,7 +261,7 @@ def build_character(
         bone_offsets=offsets,
         bone_in_body=in_body,
     )
-    character.ground_height = _ground_height(character, frames)
+    character.ground_height = _ground_height(character, frames, rotations)
     return character
 
 
@@ -282,16 +282,19 @@ def segment_rotations(segments: list[Segment], frames: np.ndarray) -> np.ndarray
     """
     n_frames = frames.shape[0]
     out = np.empty((n_frames, len(segments), 3, 3))
+    fitted, problems = [], []
     for i, s in enumerate(segments):
-        rot = frames[:, s.bone, :3, :3]
         if not s.shape:
-            out[:, i] = rot
+            out[:, i] = frames[:, s.bone, :3, :3]
             continue
         fit = s.fit
         heads = frames[:, fit.points][..., :3, 3] - frames[:, s.bone, None, :3, 3]
         h = np.einsum("fpi,pj->fij", heads, fit.points_body)
         h += fit.size**2 * np.einsum("faik,ajk->fij", frames[:, fit.axes][..., :3, :3], fit.axes_body)
-        out[:, i] = _project_rotations(h)
+        fitted.append(i)
+        problems.append(h)
+    if fitted:  # one batched SVD for all of them
+        out[:, fitted] = _project_rotations(np.stack(problems, axis=1))
     return out
 
 
@@ -487,8 +490,10 @@ def _bone_in_body(sk, segments, owner, offsets, mean_rot) -> np.ndarray:
     return out
 
 
-def _set_placements(segments, sk, offsets, in_body, frames) -> None:
-    """Joint placements (zero = clip-mean relative rotation) and the shape fits of folded segments."""
+def _set_placements(segments, sk, offsets, in_body, frames) -> np.ndarray:
+    """Joint placements (zero = clip-mean relative rotation) and the shape fits of folded segments;
+    returns the segments' world rotations (F, S, 3, 3) (`segment_rotations`, which the placements
+    do not change)."""
     for i, s in enumerate(segments):
         if s.shape:
             children = [c.bone for c in segments if c.parent == i]
@@ -505,10 +510,12 @@ def _set_placements(segments, sk, offsets, in_body, frames) -> None:
             )
         if s.parent >= 0:
             s.placement = in_body[int(sk.parents[s.bone])] @ offsets[s.bone]
-    local = joint_rotations(segments, segment_rotations(segments, frames))
+    rotations = segment_rotations(segments, frames)
+    local = joint_rotations(segments, rotations)
     for i, s in enumerate(segments[1:], start=1):
         s.placement = s.placement.copy()
         s.placement[:3, :3] = s.placement[:3, :3] @ _mean_rotation(local[:, i])
+    return rotations
 
 
 def _neutral_frames(segments: list[Segment]) -> np.ndarray:
@@ -554,9 +561,9 @@ def _joint_axes(s: Segment, local: np.ndarray, joint_world: np.ndarray, anatomy:
     return np.array(oriented)
 
 
-def _foot_grids(segments, sk, frames, fps, foot_settings, scale):
-    """Per side the plate grid in the foot frame and the toe's frame in the foot's at stance."""
-    rotations = segment_rotations(segments, frames)
+def _foot_grids(segments, sk, frames, rotations, fps, foot_settings, scale):
+    """Per side the plate grid in the foot frame and the toe's frame in the foot's at stance
+    (`rotations` (F, S, 3, 3): the segments' world rotations)."""
     grids: dict[str, PlateGrid] = {}
     toe_in_foot: dict[str, np.ndarray] = {}
     for side in SIDES:
@@ -585,10 +592,10 @@ def _foot_grids(segments, sk, frames, fps, foot_settings, scale):
     return grids, toe_in_foot
 
 
-def _ground_height(character: Character, frames: np.ndarray) -> float:
+def _ground_height(character: Character, frames: np.ndarray, rotations: np.ndarray) -> float:
     """Floor height [m]: a low percentile (`foot.ground_percentile`) over frames of the lowest plate
-    point of either foot (a foot is down in most frames of a clip, so it lands on stance frames)."""
-    rotations = segment_rotations(character.segments, frames)
+    point of either foot (a foot is down in most frames of a clip, so it lands on stance frames);
+    `rotations` (F, S, 3, 3) are the segments' world rotations."""
     joint_segment = {s.joint_id: i for i, s in enumerate(character.segments)}
     lowest = np.full(frames.shape[0], np.inf)
     for plate in character.feet.values():

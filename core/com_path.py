@@ -138,24 +138,20 @@ def _window_path(
     held by a heavy cost (None: free). The mocap's path where OSQP does not solve."""
     n, dt2 = len(target), fps**2
     second = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(n - 2, n)) * dt2  # c'' of frames 1..n-2
-    rows, cols, vals, upper = [], [], [], []
-    count = 0
-    for k in range(1, n - 1):
-        if edges[k] is None:
-            continue
-        normals, offsets = edges[k]
-        e = len(offsets)
-        # p_k along a normal: sum over axes of normal_x (c_k - beta (c_k+1 - 2 c_k + c_k-1) fps^2)
-        weights = np.array([-beta[k] * dt2, 1.0 + 2.0 * beta[k] * dt2, -beta[k] * dt2])
-        frames = np.array([k - 1, k, k + 1])
-        for axis in (0, 1):
-            rows.append(np.repeat(count + np.arange(e), 3))
-            cols.append(np.tile(axis * n + frames, e))
-            vals.append((normals[:, axis, None] * weights).ravel())
-        upper.append(offsets)
-        count += e
+    kept = [k for k in range(1, n - 1) if edges[k] is not None]
+    normals = np.concatenate([edges[k][0] for k in kept]) if kept else np.zeros((0, 2))
+    upper = [edges[k][1] for k in kept]
+    frame = np.repeat(kept, [len(edges[k][1]) for k in kept]).astype(int)  # each row's frame k
+    count = len(frame)
+    # p_k along a normal: sum over axes of normal_x (c_k - beta (c_k+1 - 2 c_k + c_k-1) fps^2),
+    # on the frames k - 1, k, k + 1
+    b = beta[frame] * dt2
+    weights = np.column_stack([-b, 1.0 + 2.0 * b, -b])
+    rows = np.repeat(np.arange(count), 3)
+    cols = (frame[:, None] + np.array([-1, 0, 1])).ravel()
+    values = [(normals[:, axis, None] * weights).ravel() for axis in (0, 1)]
     a = sp.csc_matrix(
-        (np.concatenate(vals or [[]]), (np.concatenate(rows or [[]]), np.concatenate(cols or [[]]))),
+        (np.concatenate(values), (np.concatenate([rows, rows]), np.concatenate([cols, n + cols]))),
         shape=(count, 2 * n),
     )
     h = (sp.eye(n) + accel_weight * (second.T @ second)).tocsc()

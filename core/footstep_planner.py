@@ -35,6 +35,7 @@ import pinocchio as pin
 from .character import Character
 from .ipc import GRAVITY, IPC, LQRWeights, com_of, com_velocity_of, desired_velocities, state_from_com
 from .leg_ik import LegIK
+from .point_kinematics import point_tracks
 from .presets import Field, load_named
 from .reference import Reference
 
@@ -157,8 +158,6 @@ class BalancePlanner:
         self.headings = np.empty((n, 2))
         self.feet_ref = {side: [] for side in SIDES}
         self.pivots_ref = np.empty((n, 2, 2, 3))  # frame, side, (toe, heel), xyz
-        self.sole_height = np.empty((n, 2))  # lowest plate point above the ground [m]
-        plates = [np.asarray(self.character.feet[side].frames, dtype=int) for side in SIDES]
         hips = [m.getJointId(f"{side}_hip") for side in SIDES]
         for f in range(n):
             self.com[f] = pin.centerOfMass(m, d, ref.q[f], ref.v[f])
@@ -170,8 +169,13 @@ class BalancePlanner:
                 self.feet_ref[side].append(d.oMf[self.ik.feet[side]].copy())
                 for k, point in enumerate(self._pivots[side]):
                     self.pivots_ref[f, i, k] = d.oMi[point.joint].act(point.local)
-                self.sole_height[f, i] = min(d.oMf[int(j)].translation[2] for j in plates[i])
-        self.sole_height -= self.character.ground_height
+        plates = [self.character.feet[side] for side in SIDES]
+        heights = point_tracks(
+            m, ref.q, np.concatenate([p.joints for p in plates]), np.concatenate([p.local for p in plates])
+        )[..., 2]
+        first = len(plates[0].joints)
+        self.sole_height = np.column_stack([heights[:, :first].min(axis=1), heights[:, first:].min(axis=1)])
+        self.sole_height -= self.character.ground_height  # lowest plate point above the ground [m]
         self.pivot_speed = np.linalg.norm(np.gradient(self.pivots_ref[..., :2], axis=0), axis=-1) * ref.fps
         # a body lying on the floor has its hips one above the other: no heading there, so such a
         # frame keeps the last one before it (or the first one after it)

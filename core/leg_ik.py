@@ -86,5 +86,6 @@ class LegIK:
 
     def placements(self, q: np.ndarray) -> dict[str, pin.SE3]:
         """World placements of the feet at q."""
-        pin.framesForwardKinematics(self.model, self.data, q)
-        return {side: self.data.oMf[frame].copy() for side, frame in self.feet.items()}
+        pin.forwardKinematics(self.model, self.data, q)  # then the two foot frames only
+        m, d = self.model, self.data
+        return {side: pin.updateFramePlacement(m, d, frame).copy() for side, frame in self.feet.items()}

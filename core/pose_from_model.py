@@ -24,11 +24,12 @@ def motion_from_configurations(character: Character, source: Motion, q: np.ndarr
     model, data = character.model, character.model.createData()
     driven = {b: character.bone_map[sk.names[b]].frame for b in _driven_bones(character, sk)}
     model_to_armature = np.linalg.inv(character.armature_to_model)
+    frames = list(driven.values())
     targets = np.empty((source.n_frames, len(driven), 4, 4))
     for f in range(source.n_frames):
         pin.framesForwardKinematics(model, data, q[f])
-        for k, frame in enumerate(driven.values()):
-            targets[f, k] = model_to_armature @ data.oMf[frame].homogeneous
+        targets[f] = [data.oMf[frame].homogeneous for frame in frames]
+    targets = model_to_armature @ targets
     targets[..., :3, :3] /= np.linalg.norm(targets[..., :3, :3], axis=-2, keepdims=True)
 
     out = Motion(

@@ -153,18 +153,40 @@ def project_hinge(quat: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def project_universal(quat: np.ndarray, a1: np.ndarray, a2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Angles (F, 2) [rad] of R(a1, t1) R(a2, t2) nearest to quaternions (F, 4) (x, y, z, w), and
-    the angle left over (F,) [rad]: alternately the exact best t2 for t1 and t1 for t2."""
-    target = Rotation.from_quat(quat)
+    the angle left over (F,) [rad]: alternately the exact best t2 for t1 and t1 for t2. Plain
+    quaternion algebra on the (F, 4) arrays (scipy's Rotation costs ~0.1 ms a call here)."""
+    target = quat / np.linalg.norm(quat, axis=1, keepdims=True)
     t1 = np.zeros(len(quat))
     t2 = np.zeros(len(quat))
     for _ in range(_UNIVERSAL_SWEEPS):
-        rest = (Rotation.from_rotvec(np.outer(t1, a1)).inv() * target).as_quat()
+        rest = _product(_about(a1, -t1), target)
         t2 = 2.0 * np.arctan2(rest[:, :3] @ a2, rest[:, 3])
-        rest = (target * Rotation.from_rotvec(np.outer(t2, a2)).inv()).as_quat()
+        rest = _product(target, _about(a2, -t2))
         t1 = 2.0 * np.arctan2(rest[:, :3] @ a1, rest[:, 3])
     t1, t2 = (np.unwrap(_wrap(t)) for t in (t1, t2))
-    fitted = Rotation.from_rotvec(np.outer(t1, a1)) * Rotation.from_rotvec(np.outer(t2, a2))
-    return np.column_stack([t1, t2]), (fitted.inv() * target).magnitude()
+    left = _product(_about(a2, -t2), _product(_about(a1, -t1), target))  # fitted^-1 target
+    angle = 2.0 * np.arctan2(np.linalg.norm(left[:, :3], axis=1), np.abs(left[:, 3]))
+    return np.column_stack([t1, t2]), angle
+
+
+def _about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Quaternions (F, 4) (x, y, z, w) of rotations by `angle` (F,) [rad] about the unit `axis` (3,)."""
+    half = 0.5 * angle
+    return np.column_stack([np.outer(np.sin(half), axis), np.cos(half)])
+
+
+def _product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products p q of quaternions (F, 4) (x, y, z, w): the rotation q, then p."""
+    px, py, pz, pw = p.T
+    qx, qy, qz, qw = q.T
+    return np.column_stack(
+        [
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy + py * qw + pz * qx - px * qz,
+            pw * qz + pz * qw + px * qy - py * qx,
+            pw * qw - px * qx - py * qy - pz * qz,
+        ]
+    )
 
 
 def _continuous(quat: np.ndarray) -> np.ndarray:
