@@ -132,8 +132,9 @@ class IPC:
         M (H, 8, 8), N (H, 8, 2) of `transitions`."""
         out = np.empty((len(desired) + 1, 8))
         out[0] = z
+        drive = (n @ np.asarray(desired)[:, :, None])[:, :, 0]  # N x'_d of every step at once
         for k in range(len(desired)):
-            out[k + 1] = m[k] @ out[k] + n[k] @ desired[k]
+            np.add(m[k] @ out[k], drive[k], out=out[k + 1])
         return out
 
 
