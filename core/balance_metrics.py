@@ -98,10 +98,10 @@ def hull_distance(point: np.ndarray, polygon: np.ndarray) -> float:
         return _segment_distance(point, *_extremes(polygon))
     if np.all(hull.equations[:, :2] @ point + hull.equations[:, 2] <= 1e-12):
         return 0.0
-    corners = polygon[hull.vertices]
-    return min(
-        _segment_distance(point, a, b) for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True)
-    )
+    a = polygon[hull.vertices]  # each edge a -> b of the hull, all at once
+    ab = np.roll(a, -1, axis=0) - a
+    t = np.clip(np.sum((point - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-18), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - point, axis=1)))
 
 
 def plate_corners(ankle: np.ndarray, points: np.ndarray, width: float, behind: float) -> np.ndarray:

@@ -64,21 +64,23 @@ def ghost_force(
     n = q.shape[0]
     force, moment = np.zeros(n), np.zeros(n)
     scale = np.array([1.0, 1.0, 1.0, 1 / lever, 1 / lever, 1 / lever])
+    generators = cone.T  # (sides, 3) world
+    down = np.asarray(down, dtype=bool)
     for f in range(n):
         root = pin.rnea(model, data, q[f], v[f], a[f])[:6]
-        rot = data.oMi[1].rotation
+        pin.forwardKinematics(model, data, q[f])  # rnea leaves oMi as it was
+        placement = data.oMi[1]
+        rot = placement.rotation
         wrench = np.concatenate([rot @ root[:3], rot @ root[3:]])  # world axes, about the root joint
         active = [frame for frame, on in zip(contact_frames, down[f], strict=True) if on]
         if active:
-            pin.computeJointJacobians(model, data, q[f])
-            pin.updateFramePlacements(model, data)
-            basis = []
-            for frame in active:
-                jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:3, :6]
-                root_map = np.vstack([rot @ jac.T[:3], rot @ jac.T[3:]])  # world force -> world root wrench
-                basis.append(root_map @ cone)
-            weights, _ = nnls(scale[:, None] * np.hstack(basis), scale * wrench)
-            wrench = wrench - np.hstack(basis) @ weights
+            # a world force g at point p makes the root wrench (g, (p - root) x g)
+            arms = np.array([pin.updateFramePlacement(model, data, frame).translation for frame in active])
+            arms -= placement.translation
+            torques = np.cross(arms[:, None, :], generators[None, :, :])  # (K, sides, 3)
+            basis = np.vstack([np.tile(cone, len(active)), torques.reshape(-1, 3).T])  # (6, K sides)
+            weights, _ = nnls(scale[:, None] * basis, scale * wrench)
+            wrench = wrench - basis @ weights
         force[f] = np.linalg.norm(wrench[:3])
         moment[f] = np.linalg.norm(wrench[3:])
     return GhostForce(force, moment, 100.0 * force / weight)

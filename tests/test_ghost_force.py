@@ -40,6 +40,19 @@ def test_standing_still_on_both_feet_has_no_ghost():
     assert ghost.percent[0] < 1e-6 and ghost.moment[0] < 1e-6
 
 
+def test_a_turned_and_tilted_body_standing_still_has_no_ghost_from_its_first_frame():
+    """The root wrench goes into the world with each frame's own root rotation (rnea alone leaves the
+    placements of the frame before, identity at the first)."""
+    model, frames = block_on_feet()
+    q, v, a = states(model, [[0.0, 0.0, 0.0]] * 3)
+    turns = [pin.rpy.rpyToMatrix(0.35, 0.0, 1.2), pin.rpy.rpyToMatrix(0.0, -0.3, 2.5), np.eye(3)]
+    for f, rotation in enumerate(turns):
+        q[f, 3:7] = pin.Quaternion(rotation).coeffs()
+    ghost = ghost_force(model, q, v, a, frames, np.array([[True] * 4, [True] * 4, [False] * 4]))
+    assert np.all(ghost.percent[:2] < 1e-6) and np.all(ghost.moment[:2] < 1e-6)
+    assert ghost.percent[2] == pytest.approx(100.0, rel=1e-9)
+
+
 def test_no_foot_down_makes_the_whole_weight_a_ghost():
     model, frames = block_on_feet()
     q, v, a = states(model, [[0.0, 0.0, 0.0]])
