@@ -8,12 +8,13 @@ Stages: import (`load_armature`), read (`read_motion`), model (rig, character, r
 (contact detection), planner (the balance planner's preprocessing, the QP's setup and the supported
 centre-of-mass path), simulate, pose (configurations back to bone poses), metrics (before
 and after), bake (`write_action`), export (`export_bvh` in the source's layout). The real-time
-factor is the clip's duration over the wall time of import through bake (metrics and export
-excluded: a user in Blender pays neither). Steps per second: QP steps ((frames - 1) * substeps, the
-substeps a frame that the simulation used: its step rate at the clip's fps) over the simulate
-stage. The load average (1 min, at the end of each row's process) says how busy the machine was;
-the length table also gives the simulate stage's CPU time, which another job on a busy machine
-disturbs less than the wall time.
+factor is the clip's duration over the wall time of import through bake; the one "with report"
+adds the metrics stage (the report's before and after figures, which the sidebar's Clean and the
+batch command both compute). Export (the batch command's file) is in neither. Steps per second:
+QP steps ((frames - 1) * substeps, the substeps a frame that the simulation used: its step rate at
+the clip's fps) over the simulate stage. The load average (1 min, at the end of each row's process)
+says how busy the machine was; the length table also gives the simulate stage's CPU time, which
+another job on a busy machine disturbs less than the wall time.
 
 Cost against length: one clip and the same clip looped 4x and 16x (the Motion arrays repeated in
 time, the root's translation shifted horizontally by the clip's net travel plus one frame's step,
@@ -163,8 +164,8 @@ def load_text(rows: list[dict]) -> str:
 
 def stage_table(rows: list[dict]) -> str:
     head = "| clip | frames | fps | clip s | " + " | ".join(f"{s} s" for s in STAGES)
-    head += " | steps/s | real-time x | peak MB | load |"
-    lines = [head, "|---" + "|---:" * (len(STAGES) + 8) + "|"]
+    head += " | steps/s | real-time x | with report | peak MB | load |"
+    lines = [head, "|---" + "|---:" * (len(STAGES) + 9) + "|"]
     for r in rows:
         s = r["seconds"]
         duration = r["frames"] / r["fps"]
@@ -174,6 +175,7 @@ def stage_table(rows: list[dict]) -> str:
         cells += [
             f"{r['steps'] / s['simulate']:.0f}",
             f"{duration / clean:.2f}",
+            f"{duration / (clean + s['metrics']):.2f}",
             f"{r['peak_mb']:.0f}",
             f"{r['load'][0]:.2f}",
         ]

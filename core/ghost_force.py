@@ -64,7 +64,6 @@ def ghost_force(
     n = q.shape[0]
     force, moment = np.zeros(n), np.zeros(n)
     scale = np.array([1.0, 1.0, 1.0, 1 / lever, 1 / lever, 1 / lever])
-    generators = cone.T  # (sides, 3) world
     down = np.asarray(down, dtype=bool)
     for f in range(n):
         root = pin.rnea(model, data, q[f], v[f], a[f])[:6]
@@ -77,8 +76,9 @@ def ghost_force(
             # a world force g at point p makes the root wrench (g, (p - root) x g)
             arms = np.array([pin.updateFramePlacement(model, data, frame).translation for frame in active])
             arms -= placement.translation
-            torques = np.cross(arms[:, None, :], generators[None, :, :])  # (K, sides, 3)
-            basis = np.vstack([np.tile(cone, len(active)), torques.reshape(-1, 3).T])  # (6, K sides)
+            (ax, ay, az), (gx, gy, gz) = arms.T[:, :, None], cone[:, None, :]  # (K, 1), (1, sides)
+            torques = [ay * gz - az * gy, az * gx - ax * gz, ax * gy - ay * gx]  # (p - root) x g
+            basis = np.vstack([np.tile(cone, len(active)), np.reshape(torques, (3, -1))])  # (6, K sides)
             weights, _ = nnls(scale[:, None] * basis, scale * wrench)
             wrench = wrench - basis @ weights
         force[f] = np.linalg.norm(wrench[:3])
