@@ -125,7 +125,7 @@ def finish_job(context: bpy.types.Context, job: CleanJob) -> str:
     result = job.cleaner.result()
     _check_writable(obj, result.motion)  # before the first change: a failure leaves nothing half-done
     seconds = time.perf_counter() - job.started
-    summary = _summary(result, result.metrics(), job.cleaner.settings.case, seconds)
+    summary = _summary(result, result.metrics(full=False), job.cleaner.settings.case, seconds)
     frames = result_frames(result)
     name = f"{source.name}.physics"
     previous = bpy.data.actions.get(source.get(RESULT_KEY, ""))

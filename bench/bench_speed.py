@@ -9,8 +9,9 @@ Stages: import (`load_armature`), read (`read_motion`), model (rig, character, r
 centre-of-mass path), simulate, pose (configurations back to bone poses), metrics (before
 and after), bake (`write_action`), export (`export_bvh` in the source's layout). The real-time
 factor is the clip's duration over the wall time of import through bake; the one "with report"
-adds the metrics stage (the report's before and after figures, which the sidebar's Clean and the
-batch command both compute). Export (the batch command's file) is in neither. Steps per second:
+adds the metrics stage (the before and after figures of the batch command's report; the sidebar's
+Clean computes the part its summary shows, about a third of that). Export (the batch command's
+file) is in neither. Steps per second:
 QP steps ((frames - 1) * substeps, the substeps a frame that the simulation used: its step rate at
 the clip's fps) over the simulate stage. The load average (1 min, at the end of each row's process)
 says how busy the machine was; the length table also gives the simulate stage's CPU time, which

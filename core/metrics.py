@@ -399,23 +399,38 @@ def motion_metrics(
     schedule: ContactSchedule | None = None,
     q_ref: np.ndarray | None = None,
     settings: dict | None = None,
+    full: bool = True,
 ) -> dict[str, Any]:
     """The metrics of one motion (see the module doc) as a JSON-ready dict [mm, %, m/s^3].
 
     `schedule`: the reference's contact schedule (any points, read per foot); it says where the
     float is measured and which feet carry the ghost force. `q_ref`: the reference
     q was made from (default q itself); without a schedule its own low frames say where a foot is
-    down, and it gives the judge-compatible variant its ground.
+    down, and it gives the judge-compatible variant its ground. `full` False: the foot-contact and
+    balance figures only (no ghost force, jitter or judge-compatible variant).
     """
     settings = settings or metric_settings()
     series = motion_series(character, q, fps, schedule, settings=settings)
-    return _metrics_of(character, q, series, schedule, q if q_ref is None else q_ref, settings)
+    return _metrics_of(character, q, series, schedule, q if q_ref is None else q_ref, settings, full)
 
 
-def compare_metrics(character: Character, q_ref: np.ndarray, q: np.ndarray, fps: float) -> dict[str, Any]:
+def compare_metrics(
+    character: Character, q_ref: np.ndarray, q: np.ndarray, fps: float, full: bool = True
+) -> dict[str, Any]:
     """Tracking error of q against q_ref on their common frames (see the module doc); the contact
-    states are those `detect_contacts` finds on each one's plate points."""
+    states are those `detect_contacts` finds on each one's plate points. `full` False: the joint
+    position errors only (no angles, no contact agreement)."""
     n = min(len(q_ref), len(q))
+    if not full:
+        pos, local, aligned = position_errors(
+            joint_positions(character.model, q_ref[:n]), joint_positions(character.model, q[:n])
+        )
+        return {
+            "frames": n,
+            "rms_pos_mm": 1000.0 * rms(pos),
+            "rms_local_mm": 1000.0 * rms(local),
+            "rms_aligned_mm": 1000.0 * rms(aligned),
+        }
     tracking = tracking_series(character, q_ref[:n], q[:n])
     schedules = [_own_schedule(character, x[:n], fps) for x in (q_ref, q)]
     per_joint = np.sqrt(np.mean(tracking.angle**2, axis=0)) if n else np.zeros(len(tracking.joint_names))
@@ -447,16 +462,20 @@ def before_after(
     fps: float,
     schedule: ContactSchedule | None,
     settings: dict | None = None,
+    full: bool = True,
 ) -> dict[str, dict[str, Any]]:
     """{"before": metrics of q_ref, "after": of q_sim, "tracking": q_sim against q_ref}, all on
-    the frames both have; the float of both is measured where the reference has a foot down."""
+    the frames both have; the float of both is measured where the reference has a foot down.
+    `full` False: the figures a summary shows (see `motion_metrics`, `compare_metrics`), at about
+    half the cost."""
     settings = settings or metric_settings()
     n = min(len(q_ref), len(q_sim))
     cut = None if schedule is None else _first_frames(schedule, n)
+    ref, sim = q_ref[:n], q_sim[:n]
     return {
-        "before": motion_metrics(character, q_ref[:n], fps, cut, settings=settings),
-        "after": motion_metrics(character, q_sim[:n], fps, cut, q_ref=q_ref[:n], settings=settings),
-        "tracking": compare_metrics(character, q_ref[:n], q_sim[:n], fps),
+        "before": motion_metrics(character, ref, fps, cut, settings=settings, full=full),
+        "after": motion_metrics(character, sim, fps, cut, q_ref=ref, settings=settings, full=full),
+        "tracking": compare_metrics(character, ref, sim, fps, full=full),
     }
 
 
@@ -467,18 +486,15 @@ def _metrics_of(
     schedule: ContactSchedule | None,
     q_ref: np.ndarray,
     settings: dict,
+    full: bool = True,
 ) -> dict[str, Any]:
     ground, low, fps = series.ground, settings["low_height"], series.fps
     plates, frames = series.plates, foot_points(character)[0]
     if schedule is not None:
         down = series.foot_down.any(axis=1)
-        ghost_points = series.foot_down[:, [SIDES.index(side) for side in series.plate_sides]]
     else:
         ref_plates = plates if q_ref is q else frame_trajectories(character.model, q_ref, frames)
         down = ref_plates[..., 2].min(axis=1) - ground < low
-        ghost_points = _own_schedule(character, q, fps).active
-    mu, sides = settings["mu"], settings["ghost_sides"]
-    ghost = ghost_force(character.model, q, series.v, series.a, frames, ghost_points, mu, sides)
     out: dict[str, Any] = {
         "frames": len(q),
         "fps": fps,
@@ -487,10 +503,18 @@ def _metrics_of(
         "float_mm": 1000.0 * floating(plates, ground, down),
         **series.balance.percentages(),
         "support_frames": int(series.balance.support.sum()),
-        "ghost_median_pct": float(np.median(ghost.percent)),
-        "ghost_p95_pct": float(np.percentile(ghost.percent, 95)),
-        "jitter_m_s3": jitter(series.joints, fps),
     }
+    if not full:
+        return out
+    if schedule is not None:
+        ghost_points = series.foot_down[:, [SIDES.index(side) for side in series.plate_sides]]
+    else:
+        ghost_points = _own_schedule(character, q, fps).active
+    mu, sides = settings["mu"], settings["ghost_sides"]
+    ghost = ghost_force(character.model, q, series.v, series.a, frames, ghost_points, mu, sides)
+    out["ghost_median_pct"] = float(np.median(ghost.percent))
+    out["ghost_p95_pct"] = float(np.percentile(ghost.percent, 95))
+    out["jitter_m_s3"] = jitter(series.joints, fps)
     points, sides = bone_points(character, q)
     ref_points = points if q_ref is q else bone_points(character, q_ref)[0]
     wrench = _judge_wrench(character, q, fps, settings)

@@ -95,10 +95,12 @@ class CleanResult:
     touchdowns: dict[str, float] = field(default_factory=dict)
     settled: SettleRecord | None = None  # how far core/foot_settle.py moved the feet (None: off)
 
-    def metrics(self) -> dict:
+    def metrics(self, full: bool = True) -> dict:
         """Before (the reference) and after (the result, `q`) on the same frames, and the tracking
-        error between them: see core/metrics.py for every definition."""
-        return before_after(self.character, self.reference.q, self.q, self.reference.fps, self.schedule)
+        error between them: see core/metrics.py for every definition (`full` False: the figures a
+        summary shows, `before_after`)."""
+        ref = self.reference
+        return before_after(self.character, ref.q, self.q, ref.fps, self.schedule, full=full)
 
     def write_plots(self, out_dir, title: str = "") -> list:
         """PNG plots of before and after into `out_dir` (needs matplotlib): see core/report_plots.py."""

@@ -339,6 +339,22 @@ def test_before_after_measures_both_on_the_reference_frames(clean):
     assert result["tracking"]["rms_pos_mm"] == pytest.approx(50.0, rel=1e-6)
 
 
+def test_summary_metrics_are_the_full_ones_without_the_costly_parts(clean):
+    """`full=False` (the sidebar's summary) gives the full metrics' own values for what it keeps."""
+    character, q, fps = clean
+    frames, names, feet = foot_points(character)
+    positions = frame_trajectories(character.model, q, frames)
+    schedule = ContactSchedule(positions[..., 2] - character.ground_height < LOW, names, feet, fps)
+    moved = _lift(q, 0.02)
+    full = before_after(character, q, moved, fps, schedule)
+    summary = before_after(character, q, moved, fps, schedule, full=False)
+    for part in ("before", "after", "tracking"):
+        assert summary[part].items() <= full[part].items()
+    assert {"skate_mm", "penetrate_mm", "zmp_out_pct"} <= summary["after"].keys()
+    assert "rms_local_mm" in summary["tracking"]
+    assert "ghost_median_pct" not in summary["after"] and "judge_compatible" not in summary["after"]
+
+
 def test_preset_rejects_unknown_keys(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("low_height = 0.03\nzmp_tolerance = 0.03\nmu = 0.8\nghost_sides = 8\nlow_hieght = 1\n")
