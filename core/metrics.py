@@ -421,36 +421,33 @@ def compare_metrics(
     states are those `detect_contacts` finds on each one's plate points. `full` False: the joint
     position errors only (no angles, no contact agreement)."""
     n = min(len(q_ref), len(q))
-    if not full:
-        pos, local, aligned = position_errors(
-            joint_positions(character.model, q_ref[:n]), joint_positions(character.model, q[:n])
-        )
-        return {
-            "frames": n,
-            "rms_pos_mm": 1000.0 * rms(pos),
-            "rms_local_mm": 1000.0 * rms(local),
-            "rms_aligned_mm": 1000.0 * rms(aligned),
-        }
-    tracking = tracking_series(character, q_ref[:n], q[:n])
-    schedules = [_own_schedule(character, x[:n], fps) for x in (q_ref, q)]
-    per_joint = np.sqrt(np.mean(tracking.angle**2, axis=0)) if n else np.zeros(len(tracking.joint_names))
-    return {
+    tracking = tracking_series(character, q_ref[:n], q[:n], angles=full)
+    out: dict[str, Any] = {
         "frames": n,
         "rms_pos_mm": 1000.0 * rms(tracking.pos),
         "rms_local_mm": 1000.0 * rms(tracking.local),
         "rms_aligned_mm": 1000.0 * rms(tracking.aligned),
-        "rms_angle_deg": float(np.degrees(np.sqrt(np.mean(tracking.angle**2)))) if n else 0.0,
-        "rms_angle_per_joint_deg": dict(
-            zip(tracking.joint_names, np.degrees(per_joint).tolist(), strict=True)
-        ),
-        "contact_agreement_pct": contact_agreement(*schedules),
     }
+    if not full:
+        return out
+    schedules = [_own_schedule(character, x[:n], fps) for x in (q_ref, q)]
+    per_joint = np.sqrt(np.mean(tracking.angle**2, axis=0)) if n else np.zeros(len(tracking.joint_names))
+    out["rms_angle_deg"] = float(np.degrees(np.sqrt(np.mean(tracking.angle**2)))) if n else 0.0
+    names = tracking.joint_names
+    out["rms_angle_per_joint_deg"] = dict(zip(names, np.degrees(per_joint).tolist(), strict=True))
+    out["contact_agreement_pct"] = contact_agreement(*schedules)
+    return out
 
 
-def tracking_series(character: Character, q_ref: np.ndarray, q: np.ndarray) -> TrackingSeries:
-    """Per-frame tracking errors of q against q_ref (same frames) on the model's joints."""
+def tracking_series(
+    character: Character, q_ref: np.ndarray, q: np.ndarray, angles: bool = True
+) -> TrackingSeries:
+    """Per-frame tracking errors of q against q_ref (same frames) on the model's joints (`angles`
+    False: the positions only, `angle` (F, 0) and no joint names)."""
     model = character.model
     pos, local, aligned = position_errors(joint_positions(model, q_ref), joint_positions(model, q))
+    if not angles:
+        return TrackingSeries(pos, local, aligned, np.zeros((len(q), 0)), [])
     angle = joint_angle_errors(model, q_ref, q)
     return TrackingSeries(pos, local, aligned, angle, list(model.names[2:]))
 
