@@ -87,6 +87,6 @@ class LegIK:
 
     def placements(self, q: np.ndarray) -> dict[str, pin.SE3]:
         """World placements of the feet at q."""
-        pin.forwardKinematics(self.model, self.data, q)  # then the two foot frames only
         m, d = self.model, self.data
+        pin.forwardKinematics(m, d, q)  # then the two foot frames only
         return {side: pin.updateFramePlacement(m, d, frame).copy() for side, frame in self.feet.items()}

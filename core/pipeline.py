@@ -261,7 +261,10 @@ class Cleaner:
         down = np.stack(
             [sim.active[:, side_of_point == k].any(axis=1) for k in range(len(FOOT_SIDES))], axis=1
         )
-        ik = LegIK.of(self.character, FOOT_SIDES, load_planner_settings(sim.settings["planner"])["ik"])
+        if sim.planner is not None:  # the planner's legs' IK, done with its run, has the same settings
+            ik = sim.planner.ik
+        else:
+            ik = LegIK.of(self.character, FOOT_SIDES, load_planner_settings(sim.settings["planner"])["ik"])
         return settle_feet(
             result.q,
             result.forces,
