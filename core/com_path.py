@@ -9,9 +9,11 @@ feet. This is the target the QP's COM term tracks instead (preprocessing, once p
 World frame, metres, z up. Per frame k the linear inverted pendulum's ZMP of a horizontal COM path
 c (F, 2), with the reference's height h_k above the ground and vertical acceleration z''_k:
 
-    p_k = c_k - beta_k c''_k,    beta_k = h_k / (g + z''_k),    c''_k = (c_k+1 - 2 c_k + c_k-1) fps^2
+    p_k = c_k - beta_k c''_k + s_k,    beta_k = h_k / (g + z''_k),    c''_k = (c_k+1 - 2 c_k + c_k-1) fps^2
 
-(the rotational inertia's moment is left out). The path minimises
+where s_k = (-Ldot_y, Ldot_x)_k / (m (g + z''_k)) is the shift of the ZMP by the rate of the angular
+momentum about the COM that the path is given (the QP's angular term tracks the reference's; zero by
+default, the linear pendulum's ZMP). The path minimises
 
     sum_k |c_k - r_k|^2 + accel_weight |c''_k - r''_k|^2      (r: the reference's COM)
 
@@ -67,36 +69,43 @@ def supported_com_path(
     ground: float,
     margin: float,
     accel_weight: float,
+    moment: np.ndarray | None = None,
 ) -> tuple[np.ndarray, str]:
     """(F, 2) horizontal COM path [m, world] near the reference COM `com` (F, 3) whose ZMP stays in
     the support: `points` (F, P, 3) the reference's contact points, `active` (F, P) which are down,
     `margin` [m] inside the hull, `accel_weight` [s^4] of the acceleration error against the
-    position error. Frames without a point down (flight) and the two end frames are unconstrained,
-    and so are the two frames either side of a jump in the mocap. Also OSQP's status ("solved", or
-    the first window's that was not: that window keeps the mocap's path, so the caller can report
-    it)."""
+    position error, `moment` (F, 2) the x, y rate of the angular momentum about the COM per unit mass
+    [m^2/s^2] that shifts each frame's ZMP (None: zero). Frames without a point down (flight) and the
+    two end frames are unconstrained, and so are the two frames either side of a jump in the mocap.
+    Also OSQP's status ("solved", or the first window's that was not: that window keeps the mocap's
+    path, so the caller can report it)."""
     com = np.asarray(com, dtype=float)
     n = len(com)
     edges = [support_edges(points[k, active[k], :2], margin) if active[k].any() else None for k in range(n)]
     path, status = com[:, :2].copy(), "solved"
     # a jump in the mocap (a cut, a loop's seam) starts a new path: no body makes it anyway
     cuts = np.flatnonzero(np.linalg.norm(np.diff(com, axis=0), axis=1) * fps > _CUT_SPEED) + 1
+    moment = np.zeros((n, 2)) if moment is None else np.asarray(moment, dtype=float)
     for first, last in zip(np.r_[0, cuts], np.r_[cuts, n], strict=True):
         if last - first < 3:
             continue
-        path[first:last], piece = _piece_path(com[first:last], edges[first:last], fps, ground, accel_weight)
+        path[first:last], piece = _piece_path(
+            com[first:last], edges[first:last], fps, ground, accel_weight, moment[first:last]
+        )
         if piece != "solved" and status == "solved":
             status = piece
     return path, status
 
 
 def _piece_path(
-    com: np.ndarray, edges: list, fps: float, ground: float, accel_weight: float
+    com: np.ndarray, edges: list, fps: float, ground: float, accel_weight: float, moment: np.ndarray
 ) -> tuple[np.ndarray, str]:
     """The path (F, 2) of a piece of the clip without jumps (F >= 3), window by window."""
     n = len(com)
     z_acc = np.gradient(np.gradient(com[:, 2])) * fps**2
-    beta = (com[:, 2] - ground) / np.maximum(GRAVITY + z_acc, _MIN_SUPPORT * GRAVITY)
+    support = np.maximum(GRAVITY + z_acc, _MIN_SUPPORT * GRAVITY)
+    beta = (com[:, 2] - ground) / support
+    shift = np.column_stack([-moment[:, 1], moment[:, 0]]) / support[:, None]
     path, status = com[:, :2].copy(), "solved"
     size = max(3, round(_WINDOW * fps))
     keep = max(3, size - max(2, round(_OVERLAP * fps)))
@@ -107,7 +116,10 @@ def _piece_path(
         # in coordinates about the window's start: far from the world's origin (a long walk), OSQP's
         # iterations grew with the distance
         origin = com[first, :2]
-        local = [None if e is None else (e[0], e[1] - e[0] @ origin) for e in edges[first:last]]
+        local = [
+            None if e is None else (e[0], e[1] - e[0] @ (origin + shift[first + k]))
+            for k, e in enumerate(edges[first:last])
+        ]
         window, window_status = _window_path(
             com[first:last, :2] - origin,
             beta[first:last],

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .balance_metrics import ground_wrench
 from .character import Character
 from .com_path import supported_com_path
 from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layout
@@ -312,7 +313,8 @@ class Simulation:
     def _supported_com_offset(self, positions: np.ndarray | None) -> np.ndarray | None:
         """(F, 3, 3) per frame the COM term's target minus the reference's COM (position [m],
         velocity [m/s], acceleration [m/s^2]; world): the path of core/com_path.py over the mocap's
-        schedule and contact points. None when the QP has no COM term or tracks the mocap's COM."""
+        schedule and contact points (and `support_angular` of its angular momentum's rate). None when
+        the QP has no COM term or tracks the mocap's COM."""
         ce, layout, ref = self.qp.settings.centroidal, self.layout, self.reference
         if ce["com_weight"] <= 0 or not ce["supported_com"]:
             return None
@@ -321,6 +323,10 @@ class Simulation:
             points = point_trajectories(self.model, ref.q, tuple(layout.points[i] for i in force))
         else:
             points = positions[:, force]
+        moment = None
+        if ce["support_angular"] > 0:  # the reference's rate of angular momentum, per unit mass
+            torque = ground_wrench(self.model, ref.q, ref.v, ref.a).torque[:, :2]
+            moment = torque * (ce["support_angular"] / pin.computeTotalMass(self.model))
         path, status = supported_com_path(
             self._com_ref,
             points,
@@ -329,6 +335,7 @@ class Simulation:
             self.character.ground_height,
             ce["support_margin"],
             ce["com_accel_weight"],
+            moment,
         )
         self.result.com_path, self.result.com_path_status = path, status
         offset = np.zeros((ref.n_frames, 3, 3))

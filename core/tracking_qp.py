@@ -73,6 +73,7 @@ QP_SCHEMA = {
         "supported_com": Field(bool),
         "support_margin": Field(float, low=0.0, high=0.2),
         "com_accel_weight": Field(float, low=0.0),
+        "support_angular": Field(float, low=0.0, high=1.0),
         "root_on_path": Field(float, low=0.0, high=1.0),
     },
     "solver": {
@@ -114,7 +115,8 @@ class QPSettings:
     limits: ForceLimits
     solver: SolverSettings
     # com_weight, com_kp [1/s^2], com_kd [1/s], angular_weight, angular_kd [1/s], and the COM target's
-    # path: supported_com, support_margin [m], com_accel_weight [s^4] (see core/com_path.py), and
+    # path: supported_com, support_margin [m], com_accel_weight [s^4], support_angular (the share of the
+    # reference's angular momentum rate in the path's ZMP; see core/com_path.py), and
     # root_on_path: the share of the path's offset that the pelvis's reference moves with (core/simulate.py)
     centroidal: dict
 

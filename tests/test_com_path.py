@@ -9,7 +9,7 @@ from scipy.spatial import ConvexHull
 
 from foot_contact_physics.addon.action_io import read_motion
 from foot_contact_physics.addon.scene_import import load_armature
-from foot_contact_physics.core.balance_metrics import hull_distance
+from foot_contact_physics.core.balance_metrics import ground_wrench, hull_distance, zero_moment_point
 from foot_contact_physics.core.com_path import GRAVITY, supported_com_path
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk
@@ -59,6 +59,22 @@ def test_a_com_standing_off_its_foot_is_moved_into_the_support():
     assert min(inside_by(p, FOOT) for p in zmp) >= MARGIN - 1e-4
     middle = path[20:40, 0]  # away from the unconstrained end frames (which it leaves for 0.2)
     assert (middle > 0.1 - MARGIN).all() and (middle < 0.11).all()  # measured 0.096-0.105 m
+
+
+def test_a_rate_of_angular_momentum_moves_the_path_under_its_zmp():
+    """A body at rest over the plate's centre that turns forward (dL_y/dt < 0) has its ZMP shifted
+    forward by -dL_y / (m g): 10 cm puts it on the plate's front edge, so the path leans back until
+    that ZMP is `margin` inside again: the path 1.5-2 cm behind the centre (it bows forward a little,
+    as a COM accelerating back may)."""
+    com, points, active = standing([0.0, 0.0])
+    moment = np.tile([0.0, -0.1 * GRAVITY], (len(com), 1))  # per unit mass [m^2/s^2]
+    path, status = supported_com_path(com, points, active, FPS, 0.0, MARGIN, 1e-3, moment)
+    assert status == "solved"
+    zmp = lipm_zmp(path, com) + np.array([0.1, 0.0])  # the angular momentum's shift
+    assert min(inside_by(p, FOOT) for p in zmp) >= MARGIN - 1e-4
+    middle = path[20:40, 0]
+    assert (middle < -0.015).all() and (middle > -0.025).all()  # measured -0.0158..-0.0173 m
+    assert np.abs(path[20:40, 1]).max() < 1e-4  # nothing moves it sideways
 
 
 def test_a_single_point_down_supports_a_small_square_about_it():
@@ -145,6 +161,36 @@ def test_the_kicks_path_has_its_zmp_in_the_support_where_the_mocaps_is_not(kick)
     assert outside(path).max() < 0.015  # measured 7 mm
     shift = np.linalg.norm(path - com[:, :2], axis=1)
     assert np.median(shift) < 0.01 and shift.max() < 0.15  # measured 4 and 89 mm: as little as it takes
+
+
+def test_with_support_angular_the_kicks_path_has_its_whole_zmp_in_the_support(kick, tmp_path):
+    """`support_angular = 1`: the path's ZMP with the mocap's rate of angular momentum about the COM
+    (balance_metrics' Newton-Euler ZMP, computed apart from the path's own rows) is inside the
+    support, where the linear pendulum's path (the default) leaves that ZMP centimetres out."""
+    cleaner, points, active = kick
+    qp = tmp_path / "qp.toml"
+    qp.write_text('based_on = "default"\n[centroidal]\nsupport_angular = 1.0\n')
+    sim_preset = tmp_path / "simulation.toml"
+    sim_preset.write_text(f'based_on = "default"\nqp = "{qp}"\n')
+    angular = Cleaner(cleaner.source, CleanSettings(simulation=str(sim_preset))).simulation.result
+    assert angular.com_path_status == "solved"
+    ref, model = cleaner.reference, cleaner.character.model
+    wrench = ground_wrench(model, ref.q, ref.v, ref.a)
+    mass, ground = pin.computeTotalMass(model), cleaner.character.ground_height
+    com = cleaner.simulation.planner.com
+    z_acc = np.gradient(np.gradient(com[:, 2])) * ref.fps**2
+    frames = [k for k in range(1, len(com) - 1) if active[k].any()]
+
+    def outside(path):
+        acc = np.zeros((len(com), 3))
+        acc[1:-1, :2] = (path[2:] - 2 * path[1:-1] + path[:-2]) * ref.fps**2
+        acc[:, 2] = z_acc + GRAVITY
+        force = mass * acc
+        zmp = zero_moment_point(np.column_stack([path, com[:, 2]]), force, wrench.torque, ground)
+        return np.array([hull_distance(zmp[k], points[k, active[k], :2]) for k in frames])
+
+    assert outside(angular.com_path).max() < 0.015  # measured 7 mm (a lone point's square)
+    assert outside(cleaner.simulation.result.com_path).max() > 0.05  # measured 0.44 m
 
 
 def test_the_simulated_com_follows_the_path_rather_than_the_mocaps(kick):
