@@ -163,16 +163,13 @@ def test_the_kicks_path_has_its_zmp_in_the_support_where_the_mocaps_is_not(kick)
     assert np.median(shift) < 0.01 and shift.max() < 0.15  # measured 4 and 89 mm: as little as it takes
 
 
-def test_with_support_angular_the_kicks_path_has_its_whole_zmp_in_the_support(kick, tmp_path):
-    """`support_angular = 1`: the path's ZMP with the mocap's rate of angular momentum about the COM
-    (balance_metrics' Newton-Euler ZMP, computed apart from the path's own rows) is inside the
-    support, where the linear pendulum's path (the default) leaves that ZMP centimetres out."""
+def test_with_support_angular_the_kicks_path_has_its_whole_zmp_in_the_support(kick):
+    """The `angular_path` preset (`support_angular = 1`): the path's ZMP with the mocap's rate of
+    angular momentum about the COM (balance_metrics' Newton-Euler ZMP, computed apart from the
+    path's own rows) is inside the support, where the linear pendulum's path (the default) leaves
+    that ZMP centimetres out."""
     cleaner, points, active = kick
-    qp = tmp_path / "qp.toml"
-    qp.write_text('based_on = "default"\n[centroidal]\nsupport_angular = 1.0\n')
-    sim_preset = tmp_path / "simulation.toml"
-    sim_preset.write_text(f'based_on = "default"\nqp = "{qp}"\n')
-    angular = Cleaner(cleaner.source, CleanSettings(simulation=str(sim_preset))).simulation.result
+    angular = Cleaner(cleaner.source, CleanSettings(simulation="angular_path")).simulation.result
     assert angular.com_path_status == "solved"
     ref, model = cleaner.reference, cleaner.character.model
     wrench = ground_wrench(model, ref.q, ref.v, ref.a)

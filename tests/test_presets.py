@@ -188,7 +188,8 @@ def test_a_bad_based_on_names_the_file(tmp_path, files, at, words):
 def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_path):
     """female.toml is the default character but for its mass, table and stature; the paper QP is
     the default without its two balance weights and solved by OSQP, the osqp QP the default solved
-    by OSQP, the paper planner without its sideways capture
+    by OSQP, the angular_path QP the default with the angular momentum in its path, the paper
+    planner without its sideways capture
     steps and with the 5 cm dead band, and the paper simulation names both (and blends re-syncs
     over 0.1 s). A user's file anywhere
     finds a shipped preset by name."""
@@ -205,8 +206,12 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     assert load_qp_settings("osqp") == replace(plain, solver=replace(plain.solver, backend="osqp"))
     assert (plain.solver.backend, paper.solver.backend) == ("daqp", "osqp")
     assert (plain.centroidal["com_weight"], plain.centroidal["angular_weight"]) == (30.0, 300.0)
+    assert load_qp_settings("angular_path").centroidal == plain.centroidal | {"support_angular": 1.0}
+    assert replace(load_qp_settings("angular_path"), centroidal=plain.centroidal) == plain
+    assert plain.centroidal["support_angular"] == 0.0
     simulation = load_simulation_settings("paper")
     assert simulation == load_simulation_settings() | {"qp": "paper", "planner": "paper", "resync_blend": 0.1}
+    assert load_simulation_settings("angular_path") == load_simulation_settings() | {"qp": "angular_path"}
     planner = load_planner_settings("default")
     assert (planner["capture_lateral"], planner["step_deadband"]) == (1.0, 0.1)
     assert load_planner_settings("paper") == planner | {"capture_lateral": 0.0, "step_deadband": 0.05}
