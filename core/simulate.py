@@ -52,6 +52,7 @@ SIMULATION_SCHEMA = {
     },
     "accel_bounds": {"knee": Field(float, low=0.0), "elbow": Field(float, low=0.0)},
     "resync_blend": Field(float, low=0.0),
+    "resync_on_path": Field(bool),
     "settle": SETTLE_SCHEMA,
 }
 
@@ -399,9 +400,20 @@ class Simulation:
         r.resynced.append(f)
         self._restart(f)
 
+    def _restart_state(self, f: int) -> tuple[np.ndarray, np.ndarray]:
+        """The state (q, v) a re-sync at frame f starts from: the reference's, with (`resync_on_path`)
+        the root's velocity moved by the supported path's velocity offset at f (world, horizontal),
+        so that the centre of mass moves as the path does, the COM term's target."""
+        q, v = self.reference.q[f].copy(), self.reference.v[f].copy()
+        if not self.settings["resync_on_path"] or self._com_offset is None:
+            return q, v
+        offset = np.zeros((3, 3))
+        offset[1] = self._com_offset[f, 1]
+        return moved_root(q, v, self.reference.a[f], offset)[:2]
+
     def _restart(self, f: int) -> None:
-        """Go on from the reference's state at frame f (the QP, the fall count and the plan too)."""
-        self.q, self.v = self.reference.q[f].copy(), self.reference.v[f].copy()
+        """Go on from `_restart_state(f)` (the QP, the fall count and the plan start there too)."""
+        self.q, self.v = self._restart_state(f)
         if self.planner is not None:  # first: undoing a retimed step restores the schedule's rows
             self.planner.reset(f)
         self.qp.reset(self.q, self.v, self.active[f])

@@ -188,11 +188,10 @@ def test_a_bad_based_on_names_the_file(tmp_path, files, at, words):
 def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_path):
     """female.toml is the default character but for its mass, table and stature; the paper QP is
     the default without its two balance weights and solved by OSQP, the osqp QP the default solved
-    by OSQP, the angular_path QP the default with the angular momentum in its path, the paper
-    planner without its sideways capture
-    steps and with the 5 cm dead band, and the paper simulation names both (and blends re-syncs
-    over 0.1 s). A user's file anywhere
-    finds a shipped preset by name."""
+    by OSQP, the angular_path QP the default with the angular momentum in its path (its simulation
+    re-syncs on the mocap's velocity), the paper planner without its sideways capture steps and
+    with the 5 cm dead band, and the paper simulation names both (and blends re-syncs over 0.1 s).
+    A user's file anywhere finds a shipped preset by name."""
     female, default = character_settings(path=PRESETS_DIR / "character" / "female.toml"), character_settings()
     assert (female["total_mass"], female["sex"], female["units"]["typical_stature"]) == (62.0, "female", 1.65)
     assert female == default | {
@@ -211,7 +210,10 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     assert plain.centroidal["support_angular"] == 0.0
     simulation = load_simulation_settings("paper")
     assert simulation == load_simulation_settings() | {"qp": "paper", "planner": "paper", "resync_blend": 0.1}
-    assert load_simulation_settings("angular_path") == load_simulation_settings() | {"qp": "angular_path"}
+    assert load_simulation_settings("angular_path") == load_simulation_settings() | {
+        "qp": "angular_path",
+        "resync_on_path": False,
+    }
     planner = load_planner_settings("default")
     assert (planner["capture_lateral"], planner["step_deadband"]) == (1.0, 0.1)
     assert load_planner_settings("paper") == planner | {"capture_lateral": 0.0, "step_deadband": 0.05}

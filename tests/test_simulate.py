@@ -266,6 +266,30 @@ def test_a_drift_still_going_at_the_end_is_undone():
     assert report["fall_frames"] == [f + offset for f in result.falls]
 
 
+def test_a_resync_starts_on_the_supported_paths_velocity(tmp_path):
+    """The 60 N s drift's re-sync starts in the mocap's configuration with the centre of mass moving
+    as the supported path does there (the COM term's target): the mocap's COM velocity plus the
+    path's velocity offset, from the root's horizontal velocity alone. With `resync_on_path = false`
+    it starts at the mocap's own velocity."""
+    off = tmp_path / "off.toml"
+    off.write_text('based_on = "default"\nresync_on_path = false\n')
+    for simulation, on in (("default", True), (str(off), False)):
+        cleaner, _, after = pushed_at_the_end(60.0, simulation)
+        sim, ref, r = cleaner.simulation, cleaner.reference, after[0]
+        model, data = sim.model, sim.model.createData()
+        com_ref = np.array([pin.centerOfMass(model, data, q)[:2] for q in ref.q])
+        path_rate = np.gradient(sim.result.com_path - com_ref, axis=0)[r] * ref.fps
+        assert np.linalg.norm(path_rate) > 0.01  # [m/s]: the test needs a path that moves off the mocap's
+        np.testing.assert_array_equal(sim.result.q[r], ref.q[r])
+        # only the root's linear velocity differs
+        np.testing.assert_allclose(sim.result.v[r][3:], ref.v[r][3:], atol=1e-12)
+        pin.centerOfMass(model, data, ref.q[r], sim.result.v[r])
+        moved = data.vcom[0].copy()
+        pin.centerOfMass(model, data, ref.q[r], ref.v[r])
+        expected = np.append(path_rate, 0.0) if on else np.zeros(3)
+        np.testing.assert_allclose(moved - data.vcom[0], expected, atol=1e-9)
+
+
 def test_the_simulated_end_preset_keeps_a_drift_and_undoes_a_fall():
     """With `at_end = "fall"` (the shipped `simulated_end` preset) the same 60 N s drift stays in the
     result (no re-sync after the push, the root ends past the onset limit), while 150 N s, which
