@@ -74,10 +74,19 @@ class FootContacts:
         force = [pts[i] for i in layout.force_points]
         ends = [pts[i] for i in layout.toe] + [pts[i] for i in layout.heel]
         kinematic = [*force, *layout.sites, *ends]
-        touch = _touch_points(layout, kinematic)  # appends the points not listed yet
+        touch, index = _touch_points(layout, kinematic)  # appends the points not listed yet
+        n_f, n_s, n_feet = len(force), len(layout.sites), len(layout.feet)
+        for k, p in enumerate([*layout.toe, *layout.heel]):
+            index.setdefault(int(p), n_f + n_s + k)
+        for p in range(len(pts)):  # every layout point, for `touching`
+            if p not in index:
+                index[p] = len(kinematic)
+                kinematic.append(pts[p])
+        self._layout_point = np.array([index[p] for p in range(len(pts))])
+        touch = np.pad(touch, ((0, 0), (0, len(kinematic) - touch.shape[1])))
+        self._touch_height = ground + case.touch_tolerance
         self.joints = np.array([p.joint for p in kinematic])
         self.local = np.array([p.local for p in kinematic])
-        n_f, n_s, n_feet = len(force), len(layout.sites), len(layout.feet)
         self._site = n_f + np.arange(n_s)
         self.toe_point = n_f + n_s + np.arange(n_feet)
         self.heel_point = self.toe_point + n_feet
@@ -146,15 +155,21 @@ class FootContacts:
         # a site above the touch tolerance is free: its rows would only brake its way down
         self.cone_lower = np.where(lifted, -np.inf, lower)
 
+    def touching(self, kin: PointKinematics) -> np.ndarray:
+        """(P,) the layout's points below the case's touch tolerance above the ground, from `kin`
+        (updated): a point the schedule has in the air still cannot pass through the floor."""
+        return kin.motion[self._layout_point, 2] < self._touch_height
+
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""
         return (lam.reshape(-1, 1, self.sides) @ self.gen_dirs.reshape(-1, self.sides, 3))[:, 0]
 
 
-def _touch_points(layout: ContactLayout, kinematic: list) -> np.ndarray:
+def _touch_points(layout: ContactLayout, kinematic: list) -> tuple[np.ndarray, dict[int, int]]:
     """(S, K) bool: per cone site, the kinematic points whose touching makes it touch (itself and its
-    `touch` points). `kinematic` lists force points, then sites, then toes and heels; a touch point
-    that is neither a force point nor a site at the same place is appended to it (K grows)."""
+    `touch` points), and the kinematic index of each layout point placed so far. `kinematic` lists
+    force points, then sites, then toes and heels; a touch point that is neither a force point nor a
+    site at the same place is appended to it (K grows)."""
     force = list(layout.force_points)
     n_f, n_s = len(force), len(layout.sites)
     index: dict[int, int] = {}
@@ -172,7 +187,7 @@ def _touch_points(layout: ContactLayout, kinematic: list) -> np.ndarray:
             pairs.append((k, index[p]))
     touch = np.zeros((n_s, len(kinematic)), dtype=bool)
     touch[tuple(np.array(pairs).T)] = True
-    return touch
+    return touch, index
 
 
 def _headings(ends: list[list[float]]) -> list[list[float]]:

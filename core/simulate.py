@@ -33,7 +33,7 @@ from .contact_cases import ContactCase, ContactLayout, ContactPoint, build_layou
 from .foot_settle import SETTLE_SCHEMA
 from .footstep_planner import BalancePlanner
 from .integrate import semi_implicit_euler
-from .point_kinematics import body_placements, point_tracks, transform_points
+from .point_kinematics import point_tracks
 from .presets import Field, load_named
 from .reference import Reference
 from .tracking_qp import JointAccelBounds, TrackingQP, load_qp_settings
@@ -213,10 +213,6 @@ class Simulation:
             cone_violation=np.zeros(n),
         )
         self.frame = 0
-        bodies, self._point_body = np.unique([p.joint for p in layout.points], return_inverse=True)
-        self._point_bodies = [int(j) for j in bodies]
-        self._point_local = np.array([p.local for p in layout.points], dtype=float).reshape(-1, 3)
-        self._body_placements = np.zeros((len(bodies), 4, 4))
         self.q, self.v = reference.q[0].copy(), reference.v[0].copy()
         self.qp.reset(self.q, self.v, self.active[0])
         if planner is not None:  # the planner has the reference's COM already
@@ -268,13 +264,14 @@ class Simulation:
             q_ref = pin.interpolate(self.model, q_a, q_b, s)
             v_ref = (1 - s) * v_a + s * v_b
             a_ref = (1 - s) * ref.a[f] + s * ref.a[last]
-            active = self.active[f] | self._touching(self.q)
             if self._com_offset is not None:
                 offset = self.qp.com_offset
                 np.add((1 - s) * self._com_offset[f], s * self._com_offset[last], out=offset)
                 if self._root_on_path > 0.0:
                     q_ref, v_ref, a_ref = moved_root(q_ref, v_ref, a_ref, self._root_on_path * offset)
-            step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, active, dt)
+            # a foot the schedule has in the air still cannot pass through the floor: it may push
+            # where it touches
+            step = self.qp.step(self.q, self.v, q_ref, v_ref, a_ref, self.active[f], dt, touching=True)
             r.iterations[f] += step.iterations
             if step.solved:  # an unsolved step is not integrated: the state re-syncs instead
                 r.eom_residual[f] = max(r.eom_residual[f], step.eom_residual)
@@ -345,14 +342,6 @@ class Simulation:
             offset[:, 1] = np.gradient(offset[:, 0], axis=0) * ref.fps
             offset[:, 2] = np.gradient(offset[:, 1], axis=0) * ref.fps
         return offset
-
-    def _touching(self, q: np.ndarray) -> np.ndarray:
-        """(P,) points at or below the ground (within the case's touch tolerance): a foot that the
-        schedule has in the air still cannot pass through the floor, and may push where it touches."""
-        pin.forwardKinematics(self.model, self.data, q)
-        body_placements(self.data, self._point_bodies, self._body_placements)
-        z = transform_points(self._body_placements[self._point_body], self._point_local)[:, 2]
-        return z < self.character.ground_height + self.layout.case.touch_tolerance
 
     def _fallen(self, f: int, target: np.ndarray) -> bool:
         """Fallen: COM too low against the reference's at frame f, or root too far from `target`.

@@ -333,9 +333,14 @@ class TrackingQP:
         a_ref: np.ndarray,
         active: np.ndarray,
         dt: float,
+        touching: bool = False,
     ) -> StepResult:
-        """Accelerations, forces and torques at (q, v) tracking the reference; `dt` [s] ramps."""
+        """Accelerations, forces and torques at (q, v) tracking the reference; `dt` [s] ramps.
+        `touching`: the points at or below the ground (within the case's touch tolerance) count as
+        active too, wherever the schedule `active` has them (they may push where they touch)."""
         self.compute_terms(q, v)
+        if touching:
+            active = active | self.contacts.touching(self.kin)
         self.assemble(q, v, q_ref, v_ref, a_ref, active, dt)
         res, relaxed, iterations = self.solve_qp()
         out = self.recover(q, v, res, relaxed, iterations)

@@ -31,8 +31,8 @@ def record_steps(cleaner: Cleaner) -> list:
     """Wrap the QP's step so the test sees every step's result (it changes nothing)."""
     steps, step = [], cleaner.simulation.qp.step
 
-    def recording(q, v, q_ref, v_ref, a_ref, active, dt):
-        result = step(q, v, q_ref, v_ref, a_ref, active, dt)
+    def recording(q, v, q_ref, v_ref, a_ref, active, dt, touching=False):
+        result = step(q, v, q_ref, v_ref, a_ref, active, dt, touching)
         steps.append((result, cleaner.simulation.qp.contacts.force_upper.copy()))
         return result
 
@@ -166,9 +166,9 @@ def test_a_60_fps_clip_steps_at_the_step_rate_read_afresh_every_frame():
     assert sim.settings["step_rate"] == 120.0
     calls, step = [], sim.qp.step
 
-    def counting(q, v, q_ref, v_ref, a_ref, active, dt):
+    def counting(q, v, q_ref, v_ref, a_ref, active, dt, touching=False):
         calls.append((sim.frame, dt))
-        return step(q, v, q_ref, v_ref, a_ref, active, dt)
+        return step(q, v, q_ref, v_ref, a_ref, active, dt, touching)
 
     sim.qp.step = counting
     cleaner.advance(2)

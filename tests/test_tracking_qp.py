@@ -279,6 +279,41 @@ def test_other_cases_stand_too(stand, case):
     assert max(o.eom_residual for o in outs) < 1e-6
 
 
+@pytest.mark.parametrize("case", ["case1", "case2", "case3", "case4"])
+def test_points_touching_the_ground_count_as_active(stand, case):
+    """Both feet pitched 10 degrees toes-up about their heel edge: the heel rows are on the ground
+    and the toe rows about 4 cm up. `touching` flags exactly the layout points within the case's
+    touch tolerance (heights from Pinocchio frames, every point of the layout, not only the ones
+    the case puts cones on), and a step with every point off in the schedule pushes from the
+    touching ones only when asked to."""
+    qp = stand.qp(case)
+    lay = qp.contacts.layout
+    tol = lay.case.touch_tolerance
+    heel_x = -0.08
+    pivot = pin.SE3(np.eye(3), np.array([heel_x, 0.0, 0.0]))
+    pitch = pin.SE3(pin.rpy.rpyToMatrix(0.0, -np.radians(10.0), 0.0), np.zeros(3))
+    root = pivot * pitch * pivot.inverse() * pin.XYZQUATToSE3(stand.q0[:7])
+    q = stand.q0.copy()
+    q[:7] = pin.SE3ToXYZQUAT(root)
+    v = np.zeros(stand.model.nv)
+    data = stand.model.createData()
+    pin.forwardKinematics(stand.model, data, q)
+    height = np.array([data.oMi[p.joint].act(p.local)[2] for p in lay.points])
+    expected = height < tol
+    assert 0 < expected.sum() < len(expected)  # some points down, some up
+    assert height[~expected].min() > tol + 0.002  # none near the threshold
+    off = np.zeros(len(lay.points), dtype=bool)
+    qp.reset(q, v, off)
+    qp.compute_terms(q, v)
+    np.testing.assert_array_equal(qp.contacts.touching(qp.kin), expected)
+    qp.reset(q, v, off)
+    assert np.abs(qp.step(q, v, q, v, v, off, DT).forces).max() == 0.0
+    qp.reset(q, v, off)
+    pushed = np.abs(qp.step(q, v, q, v, v, off, DT, touching=True).forces[:, 2])
+    down = expected[lay.force_points]
+    assert pushed[down].sum() > 1.0 and pushed[~down].max() == 0.0
+
+
 def test_semi_implicit_euler_on_the_manifold(stand):
     m = stand.model
     rng = np.random.default_rng(0)
