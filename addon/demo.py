@@ -75,7 +75,8 @@ def run_demo(out_dir: Path, fps: float = 30.0, log: Callable[[str], None] = prin
     support, landed = report["ground_support"], report["touchdowns"]
     log(
         f"  ground force pushed from above the floor: {support['above_touch_pct']:.0f} % "
-        f"(mean height {support['support_height_mm']:.1f} mm)"
+        f"(mean height {support['support_height_mm']:.1f} mm); pushing points slide "
+        f"{support['slide_mm_s']:.0f} mm/s"
     )
     log(
         f"  {landed['count']} touchdowns, {landed['mean_delay_frames']:+.1f} frames from the mocap's on "

@@ -214,6 +214,8 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
                 text=f"Pushed from above the floor {r['above_touch_pct']:.0f}% "
                 f"(mean {r['support_height_mm']:.1f} mm up)"
             )
+        if "slide_mm_s" in r:
+            column.label(text=f"Pushing points slide {r['slide_mm_s']:.0f} mm/s")
         if r.get("touchdowns_count"):
             column.label(text=touchdown_line(r))
         settled = {key[len(SETTLED) :]: value for key, value in r.items() if key.startswith(SETTLED)}

@@ -91,7 +91,15 @@ def measure(case: str, planner: bool, simulation: str = "default") -> dict:
     total = wanted[-1] - wanted[0]
     foot = [k for k, i in enumerate(sim.layout.force_points) if sim.layout.points[i].foot == "left"]
     r, full = sim.result, sim.qp.settings.limits.gap_full
-    support = ground_support(r.forces[span, foot], r.force_positions[span, foot], ground, tolerance, full)
+    support = ground_support(
+        r.forces[span, foot],
+        r.force_positions[span, foot],
+        ground,
+        tolerance,
+        full,
+        cleaner.reference.fps,
+        [f - first for f in r.resynced if first < f <= last],
+    )
     return {
         "frames": f"{first}-{last}",
         "ref_yaw_deg": float(np.degrees(total)),

@@ -19,8 +19,9 @@ source's layout (`addon/bvh_export.export_bvh`, as `footcontact clean` does); th
 source and each cleaned file (its ground and "low" frames are the source's). One table per case:
 "source -> cleaned" per judge metric, the simulation's re-syncs (frames reset to the reference) and
 the % of its vertical ground impulse pushed from above the case's touch tolerance (ours,
-`core.metrics.ground_support`: a foot that carries the body from there floats) and its feet's mean
-delay against the mocap's touchdowns (`core.metrics.touchdown_delays`). Under each table, per clip,
+`core.metrics.ground_support`: a foot that carries the body from there floats), how fast the points
+the ground pushes slide (force-weighted, mm/s) and its feet's mean delay against the mocap's
+touchdowns (`core.metrics.touchdown_delays`). Under each table, per clip,
 the frames it re-synced at and the falls and end drifts that made it (`resync_causes`).
 `--only-clips` limits a case to clips whose names contain one of the words (e.g. "turn"); `--plots
 DIR` also writes each clean's report figures (`CleanResult.write_plots`) to DIR/<clip>/<case>_*.png.
@@ -180,23 +181,24 @@ def _write_plots(result, out_dir: Path, case: str, title: str) -> None:
 
 def case_table(case: str, rows: list[tuple[str, dict, dict, Cleaned]]) -> str:
     """rows: (clip, judge on source, judge on cleaned, the clean). The last columns but one are
-    ours: the re-syncs, the % of the ground force pushed from above the touch tolerance, and the
-    touchdowns' mean delay [frames] (missed ones in brackets)."""
+    ours: the re-syncs, the % of the ground force pushed from above the touch tolerance, how fast
+    the pushing points slide [mm/s], and the touchdowns' mean delay [frames] (missed ones in
+    brackets)."""
     head = " | ".join((*CLEANED_ROWS, "rms_local_mm"))
     lines = [
         f"### {case}: judge on source -> cleaned",
         "",
-        f"| clip | frames | {head} | re-syncs | pushed from above the floor % | touchdown delay frames |"
-        " clean s |",
-        "|---|" + "---:|" * (len(CLEANED_ROWS) + 6),
+        f"| clip | frames | {head} | re-syncs | pushed from above the floor % | pushing points slide mm/s |"
+        " touchdown delay frames | clean s |",
+        "|---|" + "---:|" * (len(CLEANED_ROWS) + 7),
     ]
     for name, source, cleaned, clean in rows:
         cells = [f"{source[k]:.2f} -> {cleaned[k]:.2f}" for k in CLEANED_ROWS]
         cells.append(f"{cleaned['rms_local_mm']:.1f}")
         landed = clean.touchdowns
         delay = f"{landed['mean_delay_frames']:+.1f}" + (f" ({landed['missed']})" if landed["missed"] else "")
-        above = f"{clean.support['above_touch_pct']:.0f}"
-        cells += [str(clean.resyncs), above, delay, f"{clean.seconds:.1f}"]
+        above, slide = f"{clean.support['above_touch_pct']:.0f}", f"{clean.support['slide_mm_s']:.0f}"
+        cells += [str(clean.resyncs), above, slide, delay, f"{clean.seconds:.1f}"]
         lines.append(f"| {name} | {source['frames']} | {' | '.join(cells)} |")
     return "\n".join(lines)
 

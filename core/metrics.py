@@ -26,7 +26,10 @@ simulated contact forces and the points they act at: support_height_mm, the mean
 ground of where the ground pushes, weighted by each point's vertical force; above_touch_pct, the %
 of the vertical ground impulse pushed from points higher than the contact case's touch tolerance,
 where no velocity cone holds them (the QP's force gate lets a point push up to `gap_zero` above the
-floor); above_full_pct, the % pushed from higher than `gap_full`, where the gate has begun to close.
+floor); above_full_pct, the % pushed from higher than `gap_full`, where the gate has begun to close;
+slide_mm_s, the mean horizontal speed of the points where the ground pushes, from each frame to the
+next, weighted by their vertical force (a contact that pushes holds still, but for a foot turning
+on its pivot), and slide_above_touch_mm_s the same over the pushes from above the touch tolerance.
 A foot that carries the body from a centimetre up is a foot that floats, and one that can turn or
 slide as in the air.
 Touchdowns of a simulation against its schedule (`touchdown_delays`): per scheduled touchdown of a
@@ -137,21 +140,43 @@ def floating(points: np.ndarray, ground: float, down: np.ndarray) -> float:
 
 
 def ground_support(
-    forces: np.ndarray, positions: np.ndarray, ground: float, touch: float, full: float
+    forces: np.ndarray,
+    positions: np.ndarray,
+    ground: float,
+    touch: float,
+    full: float,
+    fps: float,
+    jumps: list[int] | tuple[int, ...] = (),
 ) -> dict[str, float]:
     """Where the ground pushes (see the module doc): forces (F, P, 3) [N, world] acting at positions
-    (F, P, 3) [m, world], the ground's height [m], the touch tolerance and the force gate's full
-    height above it [m]. All 0 when nothing pushes (a clip in the air)."""
+    (F, P, 3) [m, world] in frames at `fps`, the ground's height [m], the touch tolerance and the
+    force gate's full height above it [m]; `jumps`: frames the state jumped to (re-syncs), whose
+    step from the frame before is no slide. All 0 when nothing pushes (a clip in the air)."""
     push = np.maximum(forces[..., 2], 0.0)
     total = float(push.sum())
+    keys = ("support_height_mm", "above_touch_pct", "above_full_pct", "slide_mm_s", "slide_above_touch_mm_s")
     if total <= 0.0:
-        return {"support_height_mm": 0.0, "above_touch_pct": 0.0, "above_full_pct": 0.0}
+        return dict.fromkeys(keys, 0.0)
     height = positions[..., 2] - ground
-    return {
-        "support_height_mm": 1000.0 * float((push * np.maximum(height, 0.0)).sum()) / total,
-        "above_touch_pct": 100.0 * float(push[height > touch].sum()) / total,
-        "above_full_pct": 100.0 * float(push[height > full].sum()) / total,
-    }
+    speed = np.zeros(push.shape)
+    speed[:-1] = np.linalg.norm(np.diff(positions[..., :2], axis=0), axis=-1) * fps
+    moving = push.copy()  # weights of the slides: a frame's push, over its step to the next frame
+    moving[-1] = 0.0
+    moving[[f - 1 for f in jumps if 0 < f < len(push)]] = 0.0
+    above = moving * (height > touch)
+    return dict(
+        zip(
+            keys,
+            (
+                1000.0 * float((push * np.maximum(height, 0.0)).sum()) / total,
+                100.0 * float(push[height > touch].sum()) / total,
+                100.0 * float(push[height > full].sum()) / total,
+                1000.0 * float((moving * speed).sum()) / max(float(moving.sum()), 1e-12),
+                1000.0 * float((above * speed).sum()) / max(float(above.sum()), 1e-12),
+            ),
+            strict=True,
+        )
+    )
 
 
 def touchdown_delays(

@@ -302,7 +302,9 @@ class Cleaner:
         """`metrics.ground_support` of the simulation, and the touch tolerance it measured against."""
         sim, full = self.simulation, self.simulation.qp.settings.limits.gap_full
         touch, ground = sim.layout.case.touch_tolerance, self.character.ground_height
-        support = ground_support(sim.result.forces, sim.result.force_positions, ground, touch, full)
+        r = sim.result
+        jumps = sorted({*r.resynced, *r.passed})
+        support = ground_support(r.forces, r.force_positions, ground, touch, full, self.reference.fps, jumps)
         return {**support, "touch_tolerance_mm": 1000.0 * touch}
 
 

@@ -125,11 +125,26 @@ def test_ground_support_weighs_each_push_by_its_height():
     forces[0, :, 2], positions[0, :, 2] = [300.0, 100.0, 0.0], [0.0, 0.008, 0.2]
     forces[1, :, 2], positions[1, :, 2] = [100.0, -50.0, 0.0], [0.020, 0.0, 0.3]
     forces[..., 0] = 40.0  # horizontal forces do not count
-    got = ground_support(forces, positions + np.array([0.0, 0.0, 0.1]), 0.1, touch=0.005, full=0.01)
+    got = ground_support(forces, positions + np.array([0.0, 0.0, 0.1]), 0.1, 0.005, 0.01, 30.0)
     assert got["support_height_mm"] == pytest.approx((100 * 8 + 100 * 20) / 500)
     assert got["above_touch_pct"] == pytest.approx(100 * 200 / 500)
     assert got["above_full_pct"] == pytest.approx(100 * 100 / 500)
-    assert set(ground_support(np.zeros((2, 3, 3)), positions, 0.0, 0.005, 0.01).values()) == {0.0}
+    assert set(ground_support(np.zeros((2, 3, 3)), positions, 0.0, 0.005, 0.01, 30.0).values()) == {0.0}
+
+
+def test_ground_support_weighs_each_slide_by_its_push():
+    """Three frames at 10 fps. Frame 0: 300 N on the floor at a point that stays, 100 N at 8 mm
+    from a point that moves 3 cm to frame 1 (0.3 m/s); frame 1: 200 N at that point, which moves 4
+    cm more, into a re-sync at frame 2 (no slide); frame 2 pushes, but has no next frame."""
+    forces, positions = np.zeros((3, 2, 3)), np.zeros((3, 2, 3))
+    forces[0, :, 2], forces[1, 1, 2], forces[2, :, 2] = [300.0, 100.0], 200.0, 500.0
+    positions[:, 1] = [[0.0, 0.0, 0.008], [0.03, 0.0, 0.008], [0.03, 0.04, 0.008]]
+    got = ground_support(forces, positions, 0.0, 0.005, 0.01, 10.0)
+    assert got["slide_mm_s"] == pytest.approx((100 * 300 + 200 * 400) / 600)
+    assert got["slide_above_touch_mm_s"] == pytest.approx((100 * 300 + 200 * 400) / 300)
+    cut = ground_support(forces, positions, 0.0, 0.005, 0.01, 10.0, jumps=[2])
+    assert cut["slide_mm_s"] == pytest.approx(100 * 300 / 400)
+    assert cut["slide_above_touch_mm_s"] == pytest.approx(300.0)
 
 
 def test_touchdown_delays_count_frames_to_the_landing():
