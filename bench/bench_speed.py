@@ -215,6 +215,8 @@ def main() -> None:
         print(json.dumps(measure(args.child, args.loops, args.case)))
         return
     clips = args.clips or sorted((SHARED / "mocap").glob("*.bvh"))
+    if not clips and not args.length_only:
+        sys.exit(f"no clips: {SHARED / 'mocap'} has no .bvh files (name some on the command line)")
     print(machine_line())
     print("one core (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1)")
     print(f"case {args.case}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
