@@ -30,7 +30,7 @@ from scipy.linalg import lapack
 
 from .contact_cases import ContactLayout
 from .contact_constraints import FootContacts, ForceLimits
-from .point_kinematics import PointKinematics, support_columns
+from .point_kinematics import PointKinematics, Projector, support_columns
 from .presets import Field, load_named
 from .qp_solver import INFINITY, FixedPattern, QPResult, QPSolver, SolverSettings, make_solver
 
@@ -53,6 +53,8 @@ QP_SCHEMA = {
         "ground_feet": Field(bool),
         "ground_weight": Field(float, low=0.0),
         "lift_weight": Field(float, low=0.0),
+        "slip_weight": Field(float, low=0.0),
+        "slip_kd": Field(float, low=0.0),
     },
     "forces": {
         "weight": Field(float, low=0.0),
@@ -108,6 +110,10 @@ class QPSettings:
     ground_feet: bool  # a foot that is down aims its lowest down point at the ground, not at the reference
     ground_weight: float  # weight of that height row (instead of the foot's own weight)
     lift_weight: float  # weight of a swinging foot's height row while it is below its target (0: its own)
+    # a force point above the touch tolerance that pushed f (body weights) in the last step costs
+    # slip_weight * f * |p_t'' + slip_kd p_t'|^2 (its horizontal motion, world): it may not slide
+    slip_weight: float
+    slip_kd: float  # [1/s]
     force_weight: float  # w_c [1/N^2]
     force_scale: float
     torque_scale: float
@@ -136,6 +142,8 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
         ground_feet=ee["ground_feet"],
         ground_weight=ee["ground_weight"],
         lift_weight=ee["lift_weight"],
+        slip_weight=ee["slip_weight"],
+        slip_kd=ee["slip_kd"],
         force_weight=fo["weight"],
         force_scale=fo["scale"],
         torque_scale=fo["torque_scale"],
@@ -199,7 +207,8 @@ class TrackingQP:
         self.data, self.data_ref = model.createData(), model.createData()
         self._mass = pin.computeTotalMass(model)
         self._eom_scale = 1.0 / self._mass
-        self.contacts = c = FootContacts(layout, settings.limits, self._mass * 9.81, ground)
+        self._weight = self._mass * 9.81  # [N]
+        self.contacts = c = FootContacts(layout, settings.limits, self._weight, ground)
         roles = [r for r in END_EFFECTOR_ROLES if r in end_effectors]
         self._ee_frames = [end_effectors[r] for r in roles]
         self._ee_sqrt_w = np.sqrt(np.repeat([settings.ee_weights[r] for r in roles], 6))
@@ -219,6 +228,12 @@ class TrackingQP:
         self._lift_weight = settings.lift_weight
         self.kin = PointKinematics(model, c.joints, c.local)
         self.bounds = accel_bounds or JointAccelBounds(np.zeros(0, int), np.zeros(0), np.zeros(0))
+        # the slip rows: each force point (they come first in the kinematics) along world x and y
+        n_force = len(layout.force_points)
+        self._slip_points = np.repeat(np.arange(n_force), 2)
+        self._slip_dirs = np.tile(np.eye(3)[:2], (n_force, 1))
+        self._slip: Projector | None = None  # made at `reset`, once the kinematics are there
+        self._pushed = np.zeros(n_force)  # [body weights] each force point's push in the last step
         self._layout_problem()
         self.solver = make_solver(settings.solver)
         # DAQP may fail where OSQP does not (cycling on degenerate rows, its iteration limit): the
@@ -256,6 +271,10 @@ class TrackingQP:
             p_mask[np.ix_(cols, cols)] = True
         p_mask[self.c_lam, self.c_lam] = True
         p_mask[self.c_y, self.c_y] = True
+        if s.slip_weight > 0:  # each force point's slip rows couple its body's support
+            for j in np.unique(c.joints[: len(self.contacts.layout.force_points)]):
+                cols = support_columns(self.model, int(j))
+                p_mask[np.ix_(cols, cols)] = True
         self.P_pattern = FixedPattern(p_mask, upper=True)
         self.P = np.zeros((self.n, self.n))
         self.P[self.c_lam, self.c_lam] = s.force_weight * s.force_scale**2
@@ -319,6 +338,8 @@ class TrackingQP:
         """Start (or re-sync) at state (q, v) with schedule flags `active` (n_points,) bool."""
         self.compute_terms(q, v)
         self.contacts.reset(self.kin, active)
+        self._slip = self.kin.projector(self._slip_points)
+        self._pushed[:] = 0.0
         self.assemble(q, v, q, v, np.zeros(self.model.nv), active, 0.0)
         self.solver.setup(
             self.P_pattern.matrix(self.P), self.q, self.A_pattern.matrix(self.A), self.l, self.u
@@ -349,6 +370,7 @@ class TrackingQP:
             # to stop in one step): solved again without the cones, and reported as relaxed
             res, relaxed, more = self.solve_qp(drop=("velocity_cones",))
             out = self.recover(q, v, res, relaxed, iterations + more)
+        np.divide(out.forces[:, 2], self._weight, out=self._pushed)
         return out
 
     def compute_terms(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -368,6 +390,8 @@ class TrackingQP:
         # costs: 1/2 |E qdd - r|^2 of the end effectors (E = sqrt(w_k) J_k) + w_t/2 |qdd - qdd_d|^2
         pin.forwardKinematics(self.model, self.data_ref, q_ref, v_ref, a_ref)
         E, r = self._end_effector_terms(v, active)
+        if s.slip_weight > 0:
+            E, r = self._with_slip_rows(E, r)
         # E^T E from two buffers: numpy's syrk path for one (then mirrored) costs more at this size
         np.matmul(E.T, E.copy(), out=self.P[:nv, :nv])
         self._qdd_diag += s.weight
@@ -390,6 +414,24 @@ class TrackingQP:
         np.divide(c.force_upper, s.force_scale, out=self.u[self._force])
         if self._momenta:
             self._centroidal_terms()
+
+    def _with_slip_rows(self, E: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """E and r with the slip rows below them: per force point above the touch tolerance that
+        pushed in the last step, sqrt(slip_weight * push) times its horizontal acceleration rows
+        (world x, y) and their target -slip_kd times its horizontal velocity. The velocity cones
+        hold a point at the floor; one that carries the body from the force band above it would
+        otherwise slide freely while it pushes."""
+        s, c = self.settings, self.contacts
+        n_force = len(self._pushed)
+        above = self.kin.motion[:n_force, 2] > c.ground + c.layout.case.touch_tolerance
+        weight = self._pushed * above  # pushes are >= 0 (the pyramids' generators point up)
+        if not weight.any():
+            return E, r
+        rows, drift = self._slip.project(self._slip_dirs)
+        velocity = np.einsum("ij,ij->i", self._slip.motion[:, 4:7], self._slip_dirs)
+        sw = np.sqrt(np.repeat(s.slip_weight * weight, 2))
+        target = -s.slip_kd * velocity
+        return np.vstack([E, rows * sw[:, None]]), np.concatenate([r, sw * (target - drift)])
 
     def _centroidal_terms(self) -> None:
         """Costs on the centre of mass's acceleration and the angular momentum's rate, both linear in

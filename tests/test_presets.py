@@ -201,7 +201,9 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     }
     paper, plain = load_qp_settings("paper"), load_qp_settings()
     assert paper.centroidal == plain.centroidal | {"com_weight": 0.0, "angular_weight": 0.0}
-    assert replace(paper, centroidal=plain.centroidal) == load_qp_settings("osqp")
+    assert paper.slip_weight == 0.0 and plain.slip_weight > 0.0  # the paper's objective has no slip rows
+    osqp = load_qp_settings("osqp")
+    assert replace(paper, centroidal=plain.centroidal, slip_weight=plain.slip_weight) == osqp
     assert load_qp_settings("osqp") == replace(plain, solver=replace(plain.solver, backend="osqp"))
     assert (plain.solver.backend, paper.solver.backend) == ("daqp", "osqp")
     assert (plain.centroidal["com_weight"], plain.centroidal["angular_weight"]) == (30.0, 300.0)

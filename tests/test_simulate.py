@@ -292,14 +292,14 @@ def test_a_resync_starts_on_the_supported_paths_velocity(tmp_path):
 
 def test_the_simulated_end_preset_keeps_a_drift_and_undoes_a_fall():
     """With `at_end = "fall"` (the shipped `simulated_end` preset) the same 60 N s drift stays in the
-    result (no re-sync after the push, the root ends past the onset limit), while 150 N s, which
+    result (no re-sync after the push, the root ends past the onset limit), while 135 N s, which
     carries the body past the fall distance before the end but for fewer frames than a fall takes,
     is still undone."""
     cleaner, n, after = pushed_at_the_end(60.0, "simulated_end")
     fall = cleaner.simulation.settings["fall"]
     assert fall["at_end"] == "fall" and after == [] and cleaner.simulation.result.end_drifts == []
     assert fall["onset_distance"] < root_distances(cleaner)[-1] < fall["distance"]
-    cleaner, n, after = pushed_at_the_end(150.0, "simulated_end")
+    cleaner, n, after = pushed_at_the_end(135.0, "simulated_end")
     assert cleaner.simulation.result.end_drifts == [n - 1] and after
     assert root_distances(cleaner)[n - 6 :].max() < fall["distance"]
 

@@ -432,6 +432,46 @@ def test_heavy_balance_terms_keep_a_standing_body_standing():
     assert r["drift"] < 0.01  # [m]
 
 
+def _point_accelerations(stand: Stand, qp: TrackingQP, q, v, qdd) -> np.ndarray:
+    """(Pf, 3) world classical accelerations of the layout's force points (Pinocchio frames)."""
+    m, d = stand.model, stand.model.createData()
+    pin.forwardKinematics(m, d, q, v, qdd)
+    out = []
+    for i in qp.contacts.layout.force_points:
+        point = qp.contacts.layout.points[i]
+        at = pin.SE3(np.eye(3), point.local)
+        a, w = at.actInv(d.a[point.joint]), at.actInv(d.v[point.joint])
+        out.append(d.oMi[point.joint].rotation @ (a.linear + np.cross(w.angular, w.linear)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("height", [0.008, 0.002])
+def test_a_point_that_pushes_from_the_band_brakes_its_slide(stand, height):
+    """Both feet 8 mm up (inside the force band, above the 5 mm touch tolerance, where no velocity
+    cone holds them) carrying the body, which moves sideways at 0.2 m/s as its reference does: with
+    no slip rows the pushing points keep sliding (no acceleration), with them they brake. At 2 mm
+    (within the tolerance, where the cones hold the points) the slip rows do not apply."""
+    m = stand.model
+    q, v = stand.q0.copy(), np.zeros(m.nv)
+    q[2] += height
+    v[1] = 0.2  # [m/s] sideways (the sample humanoid's root is not turned: its frame is the world's)
+    active = np.ones(len(stand.points), dtype=bool)
+    sideways = {}
+    for weight in (0.0, 20.0):
+        qp = stand.qp(slip_weight=weight, slip_kd=30.0)
+        qp.reset(q, v, active)
+        qp.step(q, v, q, v, np.zeros(m.nv), active, DT)  # pushes: the next step's slip weights
+        out = qp.step(q, v, q, v, np.zeros(m.nv), active, DT)
+        assert out.solved and out.eom_residual < 1e-6 and out.cone_violation <= 1e-6
+        assert out.forces[:, 2].sum() > 0.5 * 9.81 * pin.computeTotalMass(m)  # the feet carry the body
+        sideways[weight] = _point_accelerations(stand, qp, q, v, out.qdd)[:, 1]
+    if height > 0.005:
+        assert np.abs(sideways[0.0]).max() < 0.05
+        assert sideways[20.0].max() < -1.0  # [m/s^2] braking, against -30 * 0.2 asked
+    else:
+        np.testing.assert_allclose(sideways[20.0], sideways[0.0], atol=1e-6)
+
+
 def _right_foot_height_accel(stand: Stand, lift_weight: float, q: np.ndarray, q_ref: np.ndarray) -> tuple:
     """One step with the right foot off the schedule, at rest: the right ankle's world vertical
     acceleration [m/s^2] the QP gives, and the one its end-effector row asks (kp times the error)."""
