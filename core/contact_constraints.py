@@ -84,7 +84,7 @@ class FootContacts:
                 kinematic.append(pts[p])
         self._layout_point = np.array([index[p] for p in range(len(pts))])
         touch = np.pad(touch, ((0, 0), (0, len(kinematic) - touch.shape[1])))
-        self._touch_height = ground + case.touch_tolerance
+        self.touch_height = ground + case.touch_tolerance  # [m, world] a point at or below it touches
         self.joints = np.array([p.joint for p in kinematic])
         self.local = np.array([p.local for p in kinematic])
         self._site = n_f + np.arange(n_s)
@@ -141,7 +141,7 @@ class FootContacts:
         self.force_upper = (self.activation * gate * self.max_force).repeat(self.sides)
         # velocity cones; anchors follow points that are off or not touching
         pos, vel = at[nl:, :3], at[nl:, 4:7]
-        low = kin.motion[:, 2] <= self.ground + case.touch_tolerance
+        low = kin.motion[:, 2] <= self.touch_height
         lifted = ~((self._row_touch @ low) & active.take(self._row_source))
         np.copyto(self.anchor[:, :2], pos[:, :2], where=lifted[:, None])
         n, dn = dirs[nl:], both[1].reshape(-1, 3)[nl:]
@@ -158,7 +158,7 @@ class FootContacts:
     def touching(self, kin: PointKinematics) -> np.ndarray:
         """(P,) the layout's points below the case's touch tolerance above the ground, from `kin`
         (updated): a point the schedule has in the air still cannot pass through the floor."""
-        return kin.motion[self._layout_point, 2] < self._touch_height
+        return kin.motion[self._layout_point, 2] < self.touch_height
 
     def forces(self, lam: np.ndarray) -> np.ndarray:
         """(Pf, 3) world contact forces [N] of the coefficients lam (n_lambda,) [N]."""

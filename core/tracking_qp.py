@@ -423,7 +423,7 @@ class TrackingQP:
         otherwise slide freely while it pushes."""
         s, c = self.settings, self.contacts
         n_force = len(self._pushed)
-        above = self.kin.motion[:n_force, 2] > c.ground + c.layout.case.touch_tolerance
+        above = self.kin.motion[:n_force, 2] > c.touch_height
         weight = self._pushed * above  # pushes are >= 0 (the pyramids' generators point up)
         if not weight.any():
             return E, r

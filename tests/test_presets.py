@@ -204,7 +204,7 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     assert paper.slip_weight == 0.0 and plain.slip_weight > 0.0  # the paper's objective has no slip rows
     osqp = load_qp_settings("osqp")
     assert replace(paper, centroidal=plain.centroidal, slip_weight=plain.slip_weight) == osqp
-    assert load_qp_settings("osqp") == replace(plain, solver=replace(plain.solver, backend="osqp"))
+    assert osqp == replace(plain, solver=replace(plain.solver, backend="osqp"))
     assert (plain.solver.backend, paper.solver.backend) == ("daqp", "osqp")
     assert (plain.centroidal["com_weight"], plain.centroidal["angular_weight"]) == (30.0, 300.0)
     assert load_qp_settings("angular_path").centroidal == plain.centroidal | {"support_angular": 1.0}
