@@ -17,6 +17,12 @@ the clip's fps) over the simulate stage. The load average (1 min, at the end of 
 says how busy the machine was; the length table also gives the simulate stage's CPU time, which
 another job on a busy machine disturbs less than the wall time.
 
+`--repeat N` runs every row N times, the rows interleaved (each round cleans every clip once, then
+the next round), and reports each stage's fastest of the N, the sum of those as the clean, the
+largest peak memory and load, and the spread of the N cleans ((slowest - fastest) / fastest): a VM
+whose speed drifts by tens of per cent within minutes (this one) slows some runs, never speeds one
+up, so the fastest is the cost, and interleaving keeps a slow spell from landing on one clip.
+
 Cost against length: one clip and the same clip looped 4x and 16x (the Motion arrays repeated in
 time, the root's translation shifted horizontally by the clip's net travel plus one frame's step,
 so each loop starts where the last ended). Import and read are those of the single clip; the
@@ -158,6 +164,39 @@ def run_child(clip: Path, loops: int, case: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def run_rows(jobs: list[tuple[Path, int]], case: str, repeat: int) -> list[dict]:
+    """Each (clip, loops) job run `repeat` times, round by round, reduced by `fastest`."""
+    runs: list[list[dict]] = [[] for _ in jobs]
+    for _ in range(repeat):
+        for i, (clip, loops) in enumerate(jobs):
+            runs[i].append(run_child(clip, loops, case))
+    return [fastest(r) for r in runs]
+
+
+def fastest(runs: list[dict]) -> dict:
+    """One row from repeated runs of the same clean: each stage's fastest, the largest peak memory
+    and 1-min load, and `spread`, (slowest - fastest) / fastest of the runs' cleans."""
+    if len({r["resyncs"] for r in runs}) > 1:  # the clean is deterministic: a difference is a bug
+        sys.exit(f"{runs[0]['clip']}: re-syncs differ between runs: {[r['resyncs'] for r in runs]}")
+    row = dict(runs[0])
+    row["seconds"] = {k: min(r["seconds"][k] for r in runs) for k in STAGES}
+    row["simulate_cpu"] = min(r["simulate_cpu"] for r in runs)
+    row["peak_mb"] = max(r["peak_mb"] for r in runs)
+    row["load"] = max((r["load"] for r in runs), key=lambda load: load[0])
+    cleans = [sum(r["seconds"][k] for k in CLEAN_STAGES) for r in runs]
+    row["spread"] = (max(cleans) - min(cleans)) / min(cleans)
+    row["runs"] = len(runs)
+    return row
+
+
+def spread_text(rows: list[dict]) -> str:
+    """How far the repeated cleans of a row differed ("" for single runs)."""
+    if not rows or rows[0]["runs"] == 1:
+        return ""
+    spreads = [100 * r["spread"] for r in rows]
+    return f"; the repeated cleans of a row differed by {min(spreads):.0f}-{max(spreads):.0f} %"
+
+
 def load_text(rows: list[dict]) -> str:
     loads = [r["load"][0] for r in rows]
     return f"1-min load average during the rows: {min(loads):.2f}-{max(loads):.2f}"
@@ -208,6 +247,9 @@ def main() -> None:
     parser.add_argument("--loop-clip", type=Path, default=SHARED / "mocap" / "bandai_1_walk_normal_001.bvh")
     parser.add_argument("--case", default="case1")
     parser.add_argument("--length-only", action="store_true", help="only the cost-against-length table")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="run every row this many times, interleaved; report the fastest"
+    )
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--loops", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -219,15 +261,20 @@ def main() -> None:
         sys.exit(f"no clips: {SHARED / 'mocap'} has no .bvh files (name some on the command line)")
     print(machine_line())
     print("one core (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1)")
-    print(f"case {args.case}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    if args.repeat < 1:
+        sys.exit("--repeat must be at least 1")
+    print(f"case {args.case}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if args.repeat > 1:
+        print(f"each row the fastest of {args.repeat} interleaved runs, stage by stage")
+    print()
     if not args.length_only:
-        rows = [run_child(clip, 1, args.case) for clip in clips]
+        rows = run_rows([(clip, 1) for clip in clips], args.case, args.repeat)
         print(stage_table(rows))
-        print(f"\n{load_text(rows)}\n")
+        print(f"\n{load_text(rows)}{spread_text(rows)}\n")
     for clip in (args.loop_clip, GENERATED):
-        loop_rows = [run_child(clip, n, args.case) for n in (1, 4, 16)]
+        loop_rows = run_rows([(clip, n) for n in (1, 4, 16)], args.case, args.repeat)
         print(length_table(loop_rows))
-        print(f"\n{load_text(loop_rows)}\n")
+        print(f"\n{load_text(loop_rows)}{spread_text(loop_rows)}\n")
 
 
 if __name__ == "__main__":
