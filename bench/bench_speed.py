@@ -253,6 +253,8 @@ def main() -> None:
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--loops", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
     if args.child is not None:
         print(json.dumps(measure(args.child, args.loops, args.case)))
         return
@@ -261,8 +263,6 @@ def main() -> None:
         sys.exit(f"no clips: {SHARED / 'mocap'} has no .bvh files (name some on the command line)")
     print(machine_line())
     print("one core (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1)")
-    if args.repeat < 1:
-        sys.exit("--repeat must be at least 1")
     print(f"case {args.case}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if args.repeat > 1:
         print(f"each row the fastest of {args.repeat} interleaved runs, stage by stage")

@@ -156,8 +156,9 @@ class FootContacts:
         self.cone_lower = np.where(lifted, -np.inf, lower)
 
     def touching(self, kin: PointKinematics) -> np.ndarray:
-        """(P,) the layout's points below the case's touch tolerance above the ground, from `kin`
-        (updated): a point the schedule has in the air still cannot pass through the floor."""
+        """(P,) the layout's points strictly below `touch_height` (the cones' test, `<=`, differs
+        only at equality), from `kin` (updated): a point the schedule has in the air still cannot
+        pass through the floor."""
         return kin.motion[self._layout_point, 2] < self.touch_height
 
     def forces(self, lam: np.ndarray) -> np.ndarray:
