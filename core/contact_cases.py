@@ -49,6 +49,9 @@ CASE_SCHEMA = {
         "damping": Field(float, low=0.0),
         "touch_tolerance": Field(float, low=0.0, high=0.5),
     },
+    # what the balance planner asks of a planted foot: true, turn with the mocap's about its held
+    # pivot; false, keep the heading it landed with (a case whose cones let no loaded foot turn)
+    "planted_foot": {"turns": Field(bool)},
 }
 
 
@@ -93,6 +96,7 @@ class ContactCase:
     stiffness: float  # [1/s^2]
     damping: float  # [1/s]
     touch_tolerance: float  # [m]
+    planted_turns: bool = True  # the planner turns a planted foot with the mocap's (else holds its heading)
 
 
 def load_case(name_or_path: str | Path = "case1") -> ContactCase:
@@ -123,6 +127,7 @@ def load_case(name_or_path: str | Path = "case1") -> ContactCase:
         stiffness=lb["stiffness"],
         damping=lb["damping"],
         touch_tolerance=lb["touch_tolerance"],
+        planted_turns=d["planted_foot"]["turns"],
     )
 
 

@@ -15,7 +15,9 @@ deviates; world horizontal [m, m/s]) is rolled out over a short horizon under th
   blends in over the swing, and the foot is kept off the floor;
 - a planted foot stays where it touched down: the slower of its toe and heel points in the mocap
   (the pivot) is held in place while the mocap's foot turns about it, so skating is removed from
-  the reference;
+  the reference; under a contact case whose cones let no loaded foot turn (`hold_heading`, Case 2)
+  the foot also keeps the heading it landed with (the mocap's turn is left to the hips), and turns
+  back to the mocap's over its next swing;
 - a stride much longer (shorter) along the facing direction than the mocap's lands later (earlier),
   at the mocap foot's mean swing speed: the planner moves that foot's touchdown in its own schedule
   and in the simulation's (`share_schedule`), and time-warps the foot's swing onto the new duration;
@@ -90,6 +92,7 @@ class PlanRecord:
     root_shift: np.ndarray  # (F, 2) pelvis moved from the mocap's
     foot_shift: np.ndarray  # (F, 2, 2) per side (left, right): foot target moved from the mocap's
     pivot: np.ndarray  # (F, 2) per side: the point held still, 0 toe, 1 heel, -1 none (swinging)
+    foot_turn: np.ndarray  # (F, 2) per side: foot target turned from the mocap's about the vertical [rad]
     landings: list[dict] = field(default_factory=list)  # per touchdown: frame, side, shift [m]
     retimed: list[Retiming] = field(default_factory=list)  # touchdowns moved (step timing)
 
@@ -107,7 +110,8 @@ class Retiming:
 
 
 class BalancePlanner:
-    """The IPC planner over `reference`; `foot_down[side]` (F,) bool is the contact schedule per foot."""
+    """The IPC planner over `reference`; `foot_down[side]` (F,) bool is the contact schedule per foot.
+    `hold_heading`: a planted foot keeps its touchdown heading (the contact case lets no foot pivot)."""
 
     def __init__(
         self,
@@ -115,8 +119,10 @@ class BalancePlanner:
         reference: Reference,
         foot_down: dict[str, np.ndarray],
         settings: dict | None = None,
+        hold_heading: bool = False,
     ) -> None:
         self.settings = s = settings or load_planner_settings()
+        self.hold_heading = hold_heading
         self.character, self.reference = character, reference
         model = character.model
         self.model, self.data = model, model.createData()
@@ -145,7 +151,7 @@ class BalancePlanner:
         )
         self._steps = self.ipc.transitions(self.lengths, self.headings, self.flight)
         self.horizon = max(1, round(s["horizon"] * reference.fps))
-        self.record = PlanRecord(np.zeros((n, 2)), np.zeros((n, 2, 2)), np.full((n, 2), -1))
+        self.record = PlanRecord(np.zeros((n, 2)), np.zeros((n, 2, 2)), np.full((n, 2), -1), np.zeros((n, 2)))
         self.reset(0)
 
     # --- preprocessing ----------------------------------------------------------------------
@@ -177,6 +183,9 @@ class BalancePlanner:
         self.sole_height = np.column_stack([heights[:, :first].min(axis=1), heights[:, first:].min(axis=1)])
         self.sole_height -= self.character.ground_height  # lowest plate point above the ground [m]
         self.pivot_speed = np.linalg.norm(np.gradient(self.pivots_ref[..., :2], axis=0), axis=-1) * ref.fps
+        toe_ahead = self.pivots_ref[:, :, 0, :2] - self.pivots_ref[:, :, 1, :2]  # (F, 2, 2) heel -> toe
+        # (F, 2) the mocap feet's headings [rad], unwrapped over frames
+        self.foot_heading = np.unwrap(np.arctan2(toe_ahead[..., 1], toe_ahead[..., 0]), axis=0)
         # a body lying on the floor has its hips one above the other: no heading there, so such a
         # frame keeps the last one before it (or the first one after it)
         norm = np.linalg.norm(self.headings, axis=1)
@@ -213,6 +222,11 @@ class BalancePlanner:
         self._shift = {side: np.zeros(2) for side in SIDES}  # current foot target shift
         self._lift = {side: np.zeros(2) for side in SIDES}  # shift when the foot left the ground
         self._anchor = {side: None for side in SIDES}  # (pivot index, world xy) of a planted foot
+        self._landed = {side: 0.0 for side in SIDES}  # the mocap foot's heading at touchdown [rad]
+        self._turn = {side: 0.0 for side in SIDES}  # foot target turned from the mocap's [rad]
+        self._lift_turn = {side: 0.0 for side in SIDES}  # ... when the foot left the ground
+        self._lift_pivot = {side: 0 for side in SIDES}  # the pivot it left the ground from
+        self._centre = {side: np.zeros(2) for side in SIDES}  # world xy the turn is about [m]
         self._ik_delta = np.zeros(self.model.nv)
         self._cart = (np.zeros(2), np.zeros(2))  # the IPC cart's deviation: position [m], velocity [m/s]
 
@@ -249,7 +263,8 @@ class BalancePlanner:
             target.translation = target.translation + np.array(
                 [shift[0], shift[1], self._lift_height(side, i, nxt)]
             )
-            targets[side] = target
+            self.record.foot_turn[nxt, i] = self._turn[side]
+            targets[side] = _turned(target, self._turn[side], self._centre[side])
         # the body is carried by its stance foot: the pelvis moves as that foot's target does
         w = self.carry[nxt]
         carried = w * self._shift["left"] + (1.0 - w) * self._shift["right"]
@@ -305,12 +320,18 @@ class BalancePlanner:
                 k = anchor[0]  # a foot that slides or turns about evenly keeps its pivot
             self.record.pivot[nxt, i] = k
             if anchor is None:  # touchdown: the pivot is held where the plan put the foot
-                anchor = self._anchor[side] = (k, pivots[k, :2] + self._shift[side])
+                # (a foot still turned back from its last stance lands with the heading it has)
+                self._landed[side] = self.foot_heading[g, i] + self._turn[side]
+                held = _turned_xy(pivots[k, :2] + self._shift[side], self._turn[side], self._centre[side])
+                anchor = self._anchor[side] = (k, held)
                 self.record.landings.append(
                     {"frame": int(nxt), "side": side, "shift_m": float(np.linalg.norm(self._shift[side]))}
                 )
             elif anchor[0] != k:  # the pivot changes: the new one is held where the target has it
-                anchor = self._anchor[side] = (k, pivots[k, :2] + self._shift[side])
+                held = _turned_xy(pivots[k, :2] + self._shift[side], self._turn[side], anchor[1])
+                anchor = self._anchor[side] = (k, held)
+            if self.hold_heading:
+                self._turn[side] = self._landed[side] - self.foot_heading[g, i]
             shift = anchor[1] - pivots[k, :2]
             # a mocap foot that moves fast is stepping, not skating: follow it (the anchor moves along)
             limit = self.settings["max_slide_speed"] / self.reference.fps
@@ -318,13 +339,15 @@ class BalancePlanner:
             if np.linalg.norm(change) > limit:
                 shift = self._shift[side] + change * (limit / np.linalg.norm(change))
                 self._anchor[side] = (k, pivots[k, :2] + shift)
+            self._centre[side] = self._anchor[side][1]
             return shift
         if self._anchor[side] is not None:  # lift-off
             self._lift[side] = self._shift[side].copy()
+            self._lift_turn[side], self._lift_pivot[side] = self._turn[side], self._anchor[side][0]
             self._anchor[side] = None
         touchdown, lift = self._next_down[side][nxt], self._last_down[side][nxt]
         if touchdown < 0:
-            return self._lift[side]
+            return self._swing(side, i, nxt, self._lift[side], 0.0)
         step = self._landing_step(side, f, touchdown, deviation)
         timing = self.settings["timing"]
         if (
@@ -339,7 +362,16 @@ class BalancePlanner:
                 step = self._landing_step(side, f, touchdown, deviation)
         start = lift  # -1 when the foot was never down
         phase = np.clip((nxt - start) / max(touchdown - start, 1), 0.0, 1.0)
-        return self._lift[side] + step * phase * phase * (3.0 - 2.0 * phase)
+        smooth = phase * phase * (3.0 - 2.0 * phase)
+        return self._swing(side, i, nxt, self._lift[side] + step * smooth, smooth)
+
+    def _swing(self, side: str, i: int, nxt: int, shift: np.ndarray, done: float) -> np.ndarray:
+        """`shift` (2,) [m] of a swinging foot, passed through; sets its turn: the one it lifted off
+        with, undone by the share `done` of the swing, about the pivot it lifted from (moving with it)."""
+        self._turn[side] = self._lift_turn[side] * (1.0 - done)
+        g = round(self._clock[side][nxt])
+        self._centre[side] = self.pivots_ref[g, i, self._lift_pivot[side], :2] + shift
+        return shift
 
     def _landing_step(self, side: str, f: int, touchdown: int, deviation: np.ndarray) -> np.ndarray:
         """(2,) [m] the landing shift a swinging foot adds to its lift-off shift: the IPC cart's
@@ -461,3 +493,23 @@ def _next_true(mask: np.ndarray) -> np.ndarray:
 def _last_true(mask: np.ndarray) -> np.ndarray:
     """(F,) per frame the last frame at or before it where `mask` is True, -1 where none is."""
     return np.maximum.accumulate(np.where(mask, np.arange(len(mask)), -1))
+
+
+def _turned_xy(point: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarray:
+    """World xy `point` (2,) [m] turned by `angle` [rad] about the vertical through `centre` (2,)."""
+    if angle == 0.0:
+        return np.array(point, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    d = point - centre
+    return centre + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+
+
+def _turned(placement: pin.SE3, angle: float, centre: np.ndarray) -> pin.SE3:
+    """A world placement turned by `angle` [rad] about the vertical through `centre` (2,) [m]."""
+    if angle == 0.0:
+        return placement
+    turn = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, angle), np.zeros(3))
+    out = turn * placement
+    xy = _turned_xy(placement.translation[:2], angle, centre)
+    out.translation = np.array([xy[0], xy[1], placement.translation[2]])
+    return out

@@ -188,7 +188,11 @@ class Cleaner:
         if s.planner:
             feet = {side: self.schedule.foot(side).active for side in FOOT_SIDES}
             planner = BalancePlanner(
-                self.character, self.reference, feet, load_planner_settings(simulation["planner"])
+                self.character,
+                self.reference,
+                feet,
+                load_planner_settings(simulation["planner"]),
+                hold_heading=not case.planted_turns,
             )
         self.simulation = Simulation(
             self.character,

@@ -167,6 +167,39 @@ def test_planned_stance_feet_stay_planted_on_a_skating_reference(demo_cleaner):
     assert checked >= 3  # stances where the mocap skates more than 2 cm
 
 
+def test_a_case_without_pivots_plans_planted_feet_at_their_landing_heading(demo_cleaner):
+    """Case 2 lets no loaded foot turn: each planted foot's target keeps the heading it landed with
+    (the mocap's foot heading plus the plan's turn is constant through the stance), the pivot turn
+    is held back in full, and the foot turns back to the mocap's over its swing. Case 1 (the
+    fixture) never turns a target."""
+    demo_cleaner.simulation.advance(demo_cleaner.reference.n_frames)
+    assert not demo_cleaner.simulation.planner.record.foot_turn.any()
+    cleaner = Cleaner(procedural_walk(seconds=4.0), CleanSettings(case="case2"))
+    sim = cleaner.simulation
+    sim.advance(cleaner.reference.n_frames)
+    planner, n = sim.planner, cleaner.reference.n_frames
+    assert not planner.record.retimed  # the plan's frames are the mocap's (the foot clock is identity)
+    turn = planner.record.foot_turn
+    largest = 0.0
+    for i, side in enumerate(("left", "right")):
+        down = planner.foot_down[side]
+        starts = np.flatnonzero(np.diff(down.astype(int)) == 1) + 1
+        for start in starts:
+            stop = start + np.argmin(down[start:]) if not down[start:].all() else n
+            resyncs = [r for r in sim.result.resynced if start - 2 <= r]
+            end = min([stop, *resyncs])  # a re-sync restarts the plan from the mocap
+            if end - start < 2:
+                continue
+            held = planner.foot_heading[start:end, i] + turn[start:end, i]
+            assert np.ptp(held) < 1e-9, (side, start)
+            largest = max(largest, float(np.abs(turn[end - 1, i])))
+            nxt = stop + np.argmax(down[stop:]) if down[stop:].any() else None
+            if end == stop and nxt is not None and nxt - stop >= 4 and not any(r <= nxt for r in resyncs):
+                # turned back over the swing: what is left at touchdown is a small part of it
+                assert abs(turn[nxt - 1, i]) <= 0.1 * abs(turn[stop - 1, i]) + 1e-9, (side, stop)
+    assert largest > np.radians(60)  # the pivot turn's stance was held against the mocap's turn
+
+
 def test_the_swing_clearance_is_gone_its_lead_before_touchdown(demo_cleaner):
     """The generated walk's swinging feet come within the clearance of the floor in their last two
     frames before a touchdown, and are lifted there by default; with a lead of one frame the lift
