@@ -94,6 +94,9 @@ class CleanResult:
     # [frames], missed
     touchdowns: dict[str, float] = field(default_factory=dict)
     settled: SettleRecord | None = None  # how far core/foot_settle.py moved the feet (None: off)
+    # per foot the largest turn [deg] by which the plan held a planted foot off the mocap's heading
+    # (a case whose planted feet may not turn: presets/cases [planted_foot]); None: none held
+    held_headings: dict[str, float] | None = None
 
     def metrics(self, full: bool = True) -> dict:
         """Before (the reference) and after (the result, `q`) on the same frames, and the tracking
@@ -143,6 +146,8 @@ class CleanResult:
             "touchdowns": dict(self.touchdowns),  # when the feet land against the schedule
             # how far the standing feet were moved after the simulation (core/foot_settle.py; None: off)
             "settled_feet": self.settled.summary() if self.settled is not None else None,
+            # the largest turn [deg] a planted foot was held off the mocap's heading (Case 2; None: none)
+            "held_headings_deg": dict(self.held_headings) if self.held_headings is not None else None,
             "mean_iterations_per_frame": float(sim.iterations.mean()),
             "seconds": self.seconds,
             **({"metrics": _plain(self.metrics())} if metrics else {}),
@@ -251,7 +256,17 @@ class Cleaner:
             self._ground_support(),
             self._touchdowns(q),
             settled,
+            self._held_headings(),
         )
+
+    def _held_headings(self) -> dict[str, float] | None:
+        """Per foot the largest turn [deg] the plan held a planted foot off the mocap's heading, when
+        the planner holds headings (the case's planted feet may not turn); None otherwise."""
+        planner = self.simulation.planner
+        if planner is None or not planner.hold_heading:
+            return None
+        turn = np.degrees(np.abs(planner.record.foot_turn)).max(axis=0)
+        return {side: round(float(t), 1) for side, t in zip(FOOT_SIDES, turn, strict=True)}
 
     def _settled(self) -> tuple[np.ndarray, SettleRecord]:
         """The simulated configurations with their standing feet settled (core/foot_settle.py), on

@@ -198,6 +198,9 @@ def test_a_case_without_pivots_plans_planted_feet_at_their_landing_heading(demo_
                 # turned back over the swing: what is left at touchdown is a small part of it
                 assert abs(turn[nxt - 1, i]) <= 0.1 * abs(turn[stop - 1, i]) + 1e-9, (side, stop)
     assert largest > np.radians(60)  # the pivot turn's stance was held against the mocap's turn
+    held = cleaner.result().report(metrics=False)["held_headings_deg"]  # what the user is told
+    assert held["left"] == pytest.approx(np.degrees(np.abs(turn[:, 0]).max()), abs=0.05) and held["left"] > 60
+    assert demo_cleaner.result().report(metrics=False)["held_headings_deg"] is None  # Case 1 holds none
 
 
 def test_the_swing_clearance_is_gone_its_lead_before_touchdown(demo_cleaner):
