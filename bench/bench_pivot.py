@@ -30,6 +30,7 @@ import argparse
 import numpy as np
 from machine import machine_line
 
+from foot_contact_physics.core.footstep_planner import foot_heading
 from foot_contact_physics.core.metrics import ground_support
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk, turn_window
@@ -56,12 +57,6 @@ def foot_tracks(cleaner: Cleaner, q: np.ndarray, side: str = "left") -> dict[str
     return {"points": tracks[:, : len(points)], "toe": tracks[:, -2], "heel": tracks[:, -1]}
 
 
-def heading(toe: np.ndarray, heel: np.ndarray) -> np.ndarray:
-    """(F,) unwrapped yaw [rad] of heel -> toe on the ground."""
-    d = toe[:, :2] - heel[:, :2]
-    return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-
-
 def touching_steps(height: np.ndarray, tolerance: float) -> np.ndarray:
     """(F - 1,) bool: the frame steps in which a height (F,) [m above the ground] stays within
     `tolerance` of it in both frames."""
@@ -83,8 +78,8 @@ def measure(case: str, planner: bool, simulation: str = "default") -> dict:
     span = slice(first, last + 1)
     ours, ref = foot_tracks(cleaner, sim.result.q[span]), foot_tracks(cleaner, cleaner.reference.q[span])
     ground, tolerance = cleaner.character.ground_height, sim.layout.case.touch_tolerance
-    turned = np.diff(heading(ours["toe"], ours["heel"]))
-    wanted = heading(ref["toe"], ref["heel"])
+    turned = np.diff(foot_heading(ours["toe"], ours["heel"]))
+    wanted = foot_heading(ref["toe"], ref["heel"])
     lowest = ours["points"][..., 2].min(axis=1) - ground
     kept = ~np.isin(np.arange(first + 1, last + 1), sim.result.resynced)
     on_floor = kept & touching_steps(lowest, tolerance)

@@ -183,9 +183,7 @@ class BalancePlanner:
         self.sole_height = np.column_stack([heights[:, :first].min(axis=1), heights[:, first:].min(axis=1)])
         self.sole_height -= self.character.ground_height  # lowest plate point above the ground [m]
         self.pivot_speed = np.linalg.norm(np.gradient(self.pivots_ref[..., :2], axis=0), axis=-1) * ref.fps
-        toe_ahead = self.pivots_ref[:, :, 0, :2] - self.pivots_ref[:, :, 1, :2]  # (F, 2, 2) heel -> toe
-        # (F, 2) the mocap feet's headings [rad], unwrapped over frames
-        self.foot_heading = np.unwrap(np.arctan2(toe_ahead[..., 1], toe_ahead[..., 0]), axis=0)
+        self.foot_heading = foot_heading(self.pivots_ref[:, :, 0], self.pivots_ref[:, :, 1])  # (F, 2)
         # a body lying on the floor has its hips one above the other: no heading there, so such a
         # frame keeps the last one before it (or the first one after it)
         norm = np.linalg.norm(self.headings, axis=1)
@@ -495,6 +493,13 @@ def _last_true(mask: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(np.where(mask, np.arange(len(mask)), -1))
 
 
+def foot_heading(toe: np.ndarray, heel: np.ndarray) -> np.ndarray:
+    """Yaw [rad] of heel -> toe on the ground, unwrapped over frames (axis 0), from world points
+    toe and heel (F, ..., 3) [m]: (F, ...)."""
+    ahead = toe[..., :2] - heel[..., :2]
+    return np.unwrap(np.arctan2(ahead[..., 1], ahead[..., 0]), axis=0)
+
+
 def _turned_xy(point: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarray:
     """World xy `point` (2,) [m] turned by `angle` [rad] about the vertical through `centre` (2,)."""
     if angle == 0.0:
@@ -505,7 +510,9 @@ def _turned_xy(point: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarra
 
 
 def _turned(placement: pin.SE3, angle: float, centre: np.ndarray) -> pin.SE3:
-    """A world placement turned by `angle` [rad] about the vertical through `centre` (2,) [m]."""
+    """A world placement turned by `angle` [rad] about the vertical through `centre` (2,) [m].
+    (Its translation is set from `_turned_xy`: written as one SE3 about the centre, Case 2
+    cleans differed from run to run by up to 2e-13 in q, and a clean is deterministic.)"""
     if angle == 0.0:
         return placement
     turn = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, angle), np.zeros(3))
