@@ -48,6 +48,7 @@ from .properties import FootContactSettings
 TICK_SECONDS = 0.05
 REPORT_KEY = "foot_contact_report"
 SETTLED = "settled_"  # prefix of the stored report's keys from core.foot_settle.SettleRecord.summary
+HELD = "held_heading_"  # prefix of the stored report's per-foot held turns [deg] (Case 2's planted feet)
 FPS_WARNING_KEY = "foot_contact_fps_warning"
 
 
@@ -208,6 +209,16 @@ def touchdown_line(r: Mapping) -> str:
     )
 
 
+def held_line(r: Mapping) -> str | None:
+    """How far the plan held each planted foot off the mocap's heading, from a stored report; None
+    when it held none (a case whose planted feet may turn)."""
+    held = {key[len(HELD) : -len("_deg")]: value for key, value in r.items() if key.startswith(HELD)}
+    if not held:
+        return None
+    turns = ", ".join(f"{side} {turn:.0f}\N{DEGREE SIGN}" for side, turn in sorted(held.items()))
+    return f"Planted feet held off the mocap's heading by up to {turns}"
+
+
 def frame_list(frames: Sequence[int], most: int = 6) -> str:
     """' at 3, 7-9, 12' for frame numbers (runs of consecutive frames as ranges, at most `most` of
     them, then how many more frames); '' for none."""
@@ -320,6 +331,7 @@ def _summary(result: CleanResult, numbers: dict, case: str, seconds: float) -> d
         **{key: float(value) for key, value in report["ground_support"].items()},
         **{f"touchdowns_{key}": float(value) for key, value in report["touchdowns"].items()},
         **{f"{SETTLED}{key}": float(value) for key, value in (report["settled_feet"] or {}).items()},
+        **{f"{HELD}{side}_deg": float(turn) for side, turn in (report["held_headings_deg"] or {}).items()},
     }
 
 

@@ -10,7 +10,7 @@ import bpy
 from ..core.foot_settle import settled_line
 from ..core.rig import ROLE_KEYS
 from .contact_strip import OVERRIDES_KEY, SCHEDULE_KEY, read_track, shown_result, source_action
-from .operators import FPS_WARNING_KEY, REPORT_KEY, SETTLED, touchdown_line
+from .operators import FPS_WARNING_KEY, REPORT_KEY, SETTLED, held_line, touchdown_line
 from .overlay import RESULTS
 from .presets_menu import (
     AddCharacterPreset,
@@ -221,6 +221,9 @@ class ResultPanel(_SubPanel, bpy.types.Panel):
         settled = {key[len(SETTLED) :]: value for key, value in r.items() if key.startswith(SETTLED)}
         if settled:
             column.label(text=settled_line(settled))
+        held = held_line(r)
+        if held is not None:
+            column.label(text=held)
 
 
 CLASSES = (MainPanel, RigMapPanel, ContactsPanel, OverlayPanel, AdvancedPanel, ResultPanel)

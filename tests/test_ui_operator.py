@@ -28,7 +28,13 @@ from foot_contact_physics.addon.contact_strip import (  # noqa: E402
     SOURCE_KEY,
     read_track,
 )
-from foot_contact_physics.addon.operators import CleanRun, report_line, start_job, touchdown_line  # noqa: E402
+from foot_contact_physics.addon.operators import (  # noqa: E402
+    CleanRun,
+    held_line,
+    report_line,
+    start_job,
+    touchdown_line,
+)
 from foot_contact_physics.addon.overlay import RESULTS, frame_lines  # noqa: E402
 from foot_contact_physics.core.motion import Motion, Skeleton  # noqa: E402
 from foot_contact_physics.core.procedural_walk import procedural_walk, walk_skeleton  # noqa: E402
@@ -125,6 +131,7 @@ def test_clean_bakes_a_new_action_on_the_shared_clip(bandai, capfd):
     report = physics["foot_contact_report"]
     assert (report["first"], report["last"]) == (first, last)
     assert report["settled_frames_pct"] > 0.0  # what the panel's settled-feet line reads
+    assert held_line(report.to_dict()) is None  # Case 1 lets planted feet turn: no heading held
     info = capfd.readouterr().out
     assert "re-synced" in info and "skate" in info and "ZMP out" in info
     print(f"\nfootcontact.clean on {BANDAI}: {len(frames)} frames in {seconds:.2f} s")
@@ -338,6 +345,21 @@ def test_the_touchdown_line_says_late_early_or_on_time_and_the_missed():
     early = touchdown_line(r | {"touchdowns_mean_delay_frames": -0.6, "touchdowns_missed": 2})
     assert early == "12 touchdowns 0.6 frames early on average (latest +3), 2 never down"
     assert "on time" in touchdown_line(r | {"touchdowns_mean_delay_frames": 0.2, "touchdowns_missed": 0})
+
+
+def test_a_case2_clean_tells_the_panel_how_far_it_held_the_planted_feet(walk):
+    """Case 2's cones let no loaded foot turn, so its plan holds the generated walk's pivoting foot
+    at its landing heading; the stored report gives each foot's largest held turn and the panel's
+    line reads them. Case 1 (the default) holds none and shows no such line."""
+    bpy.context.scene.foot_contact.case = "case2"
+    assert bpy.ops.footcontact.clean() == {"FINISHED"}
+    report = walk.animation_data.action["foot_contact_report"]
+    held = {side: report[f"held_heading_{side}_deg"] for side in ("left", "right")}
+    assert held["left"] > 60.0  # the pivot turn (81.5 degrees about the left ball) is held back
+    assert 0.0 <= held["right"] < held["left"]
+    turns = f"left {held['left']:.0f}\N{DEGREE SIGN}, right {held['right']:.0f}\N{DEGREE SIGN}"
+    assert held_line(report) == f"Planted feet held off the mocap's heading by up to {turns}"
+    assert held_line({"case": "Case 1", "skate_before": 3.0}) is None
 
 
 def test_the_report_line_names_end_drifts_and_solver_fallbacks():
