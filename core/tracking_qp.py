@@ -55,6 +55,9 @@ QP_SCHEMA = {
         "lift_weight": Field(float, low=0.0),
         "slip_weight": Field(float, low=0.0),
         "slip_kd": Field(float, low=0.0),
+        "spin_from": Field(float, low=0.0),
+        "spin_to": Field(float, low=0.0),
+        "spin_yaw_share": Field(float, low=0.0, high=1.0),
     },
     "forces": {
         "weight": Field(float, low=0.0),
@@ -114,6 +117,11 @@ class QPSettings:
     # slip_weight * f * |p_t'' + slip_kd p_t'|^2 (its horizontal motion, world): it may not slide
     slip_weight: float
     slip_kd: float  # [1/s]
+    # a foot with points down whose reference spins about the vertical faster than spin_from [rad/s]
+    # keeps less of its yaw row's weight, only spin_yaw_share of it from spin_to on: its contacts turn it
+    spin_from: float
+    spin_to: float
+    spin_yaw_share: float
     force_weight: float  # w_c [1/N^2]
     force_scale: float
     torque_scale: float
@@ -131,6 +139,11 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
     """Load presets/qp/<name>.toml (or a TOML path) and check it against the schema."""
     d = load_named("qp", name_or_path, QP_SCHEMA)
     tr, ee, fo = d["tracking"], d["end_effectors"], d["forces"]
+    if ee["spin_to"] <= ee["spin_from"]:
+        raise ValueError(
+            f"qp preset {name_or_path!r}: [end_effectors] spin_to ({ee['spin_to']}) must be above "
+            f"spin_from ({ee['spin_from']})"
+        )
     return QPSettings(
         form=d["form"],
         weight=tr["weight"],
@@ -144,6 +157,9 @@ def load_qp_settings(name_or_path: str | Path = "default") -> QPSettings:
         lift_weight=ee["lift_weight"],
         slip_weight=ee["slip_weight"],
         slip_kd=ee["slip_kd"],
+        spin_from=ee["spin_from"],
+        spin_to=ee["spin_to"],
+        spin_yaw_share=ee["spin_yaw_share"],
         force_weight=fo["weight"],
         force_scale=fo["scale"],
         torque_scale=fo["torque_scale"],
@@ -499,12 +515,29 @@ class TrackingQP:
         np.concatenate(errors, out=err)
         np.concatenate(velocities + accelerations, out=self._ee_ref)
         sw = self._ee_sqrt_w.copy()
+        if s.spin_yaw_share < 1.0:
+            self._spinning_feet_rows(active, vel_ref, sw)
         if s.ground_feet or s.lift_weight > 0:
             self._foot_height_rows(active, err, vel_ref, acc_ref, sw)
         jv, n = self._ee_jac @ v, len(err)
         vel, drift = jv[:n], jv[n:]  # J_k v, dJ_k v
         a_des = acc_ref + s.ee_kp * err + s.ee_kd * (vel_ref - vel)
         return self._ee_rows * sw[:, None], sw * (a_des - drift)
+
+    def _spinning_feet_rows(self, active, vel_ref, sqrt_w) -> None:
+        """The yaw rows of the planted feet: a foot with force points down whose reference turns
+        about the world vertical faster than `spin_from` [rad/s] keeps less of its yaw row's weight,
+        linearly down to the share `spin_yaw_share` at `spin_to` and above. A kick's stance foot
+        spins at up to 19 rad/s; held to its yaw at full weight, the QP lifts it off the floor to turn
+        it (a foot blocked from its target costs more in one step than losing its support), and its
+        contacts, not the row, should turn it."""
+        s = self.settings
+        down = active.tolist()
+        for i, pairs in self._ee_feet:
+            if any(down[source] for _, source in pairs):
+                fast = (abs(vel_ref[6 * i + 5]) - s.spin_from) / (s.spin_to - s.spin_from)
+                if fast > 0.0:
+                    sqrt_w[6 * i + 5] *= math.sqrt(1.0 - min(fast, 1.0) * (1.0 - s.spin_yaw_share))
 
     def _foot_height_rows(self, active, err, vel_ref, acc_ref, sqrt_w) -> None:
         """The height rows of the foot end effectors: with `ground_feet`, a foot with force points

@@ -231,15 +231,32 @@ def test_planner_switch_chooses_pure_tracking():
     assert not np.allclose(off.simulation.q, on.simulation.q)
 
 
-def shared_clip_cleaner(name: str) -> Cleaner:
-    """A Cleaner (default settings) of the shared mocap clip `name`; skips when bpy or it is absent."""
+def shared_clip_cleaner(name: str, **settings) -> Cleaner:
+    """A Cleaner (default settings, but `settings`) of the shared mocap clip `name`; skips when bpy or
+    it is absent."""
     bpy_io = pytest.importorskip("foot_contact_physics.addon.scene_import")
     path = MOCAP_DIR / name
     if not path.is_file():
         pytest.skip(f"mocap clip not found: {path}")
     from foot_contact_physics.addon.action_io import read_motion
 
-    return Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings())
+    return Cleaner(read_motion(bpy_io.load_armature(path)), CleanSettings(**settings))
+
+
+def test_the_kick_stands_through_its_spins(tmp_path):
+    """The kick's stance foot spins at up to 19 rad/s. With its yaw row lighter while it spins faster
+    than `spin_from` (presets/qp), its contacts turn it on the floor and the whole clip runs without a
+    re-sync, a fall or a failed step; the same clean with the yaw row at full weight (the preset's
+    spin_yaw_share = 1) falls in its first kick's spin (frames 70-76) and re-syncs."""
+    cleaner = shared_clip_cleaner("bandai_1_kick_normal_001.bvh")
+    cleaner.advance(cleaner.reference.n_frames)
+    result = cleaner.simulation.result
+    assert result.resynced == [] and result.falls == [] and result.failed == []
+    (tmp_path / "qp.toml").write_text('based_on = "default"\n[end_effectors]\nspin_yaw_share = 1.0\n')
+    (tmp_path / "sim.toml").write_text('based_on = "default"\nqp = "qp.toml"\n')
+    held = shared_clip_cleaner("bandai_1_kick_normal_001.bvh", simulation=str(tmp_path / "sim.toml"))
+    held.advance(held.reference.n_frames)
+    assert held.simulation.result.falls and 60 <= min(held.simulation.result.resynced) <= 90
 
 
 @pytest.mark.parametrize("clip", ["bandai_1_walk_normal_001.bvh", "bandai_2_walk-turn-left_normal_001.bvh"])

@@ -202,8 +202,14 @@ def test_shipped_presets_based_on_the_default_differ_only_where_they_say(tmp_pat
     paper, plain = load_qp_settings("paper"), load_qp_settings()
     assert paper.centroidal == plain.centroidal | {"com_weight": 0.0, "angular_weight": 0.0}
     assert paper.slip_weight == 0.0 and plain.slip_weight > 0.0  # the paper's objective has no slip rows
+    assert paper.spin_yaw_share == 1.0 and plain.spin_yaw_share < 1.0  # nor lighter yaw rows for spins
     osqp = load_qp_settings("osqp")
-    assert replace(paper, centroidal=plain.centroidal, slip_weight=plain.slip_weight) == osqp
+    same = {
+        "centroidal": plain.centroidal,
+        "slip_weight": plain.slip_weight,
+        "spin_yaw_share": plain.spin_yaw_share,
+    }
+    assert replace(paper, **same) == osqp
     assert osqp == replace(plain, solver=replace(plain.solver, backend="osqp"))
     assert (plain.solver.backend, paper.solver.backend) == ("daqp", "osqp")
     assert (plain.centroidal["com_weight"], plain.centroidal["angular_weight"]) == (30.0, 300.0)

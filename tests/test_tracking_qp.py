@@ -537,3 +537,41 @@ def test_a_swinging_foot_at_its_target_weighs_the_same_a_nanometre_either_side(s
     assert above.solved and below.solved
     change = np.abs(above.qdd - below.qdd).max()
     assert change < 1e-5 * np.abs(above.qdd).max(), change
+
+
+def _foot_yaw_acceleration(stand: Stand, spin: float, share: float) -> tuple[float, object]:
+    """One step of the standing body whose reference spins about the vertical at `spin` [rad/s] (its
+    planted feet with it), with `spin_yaw_share` = share: the right foot's world yaw acceleration
+    [rad/s^2] the QP gives, and the step."""
+    m, nv = stand.model, stand.model.nv
+    v_ref = np.zeros(nv)
+    v_ref[5] = spin  # the root's yaw rate (the sample humanoid's root frame is the world's)
+    active = np.ones(len(stand.points), dtype=bool)
+    qp = stand.qp(spin_yaw_share=share)
+    qp.reset(stand.q0, np.zeros(nv), active)
+    out = qp.step(stand.q0, np.zeros(nv), stand.q0, v_ref, np.zeros(nv), active, DT)
+    d = m.createData()
+    pin.forwardKinematics(m, d, stand.q0, np.zeros(nv), out.qdd)
+    frame = stand.end_effectors["right_foot"]
+    return pin.getFrameClassicalAcceleration(m, d, frame, pin.LOCAL_WORLD_ALIGNED).angular[2], out
+
+
+def test_a_planted_foot_spun_fast_keeps_only_a_share_of_its_yaw_row(stand):
+    """A planted foot whose reference spins faster than `spin_to` (10 rad/s by default) keeps only
+    `spin_yaw_share` of its yaw row's weight: the QP turns it much less towards the row's demand.
+    Slower than `spin_from` (6 rad/s) the share changes nothing. Every step stays physical."""
+    s = load_qp_settings()
+    assert (s.spin_from, s.spin_to, s.spin_yaw_share) == (6.0, 10.0, 0.1)
+    slow = [_foot_yaw_acceleration(stand, 3.0, share) for share in (1.0, 0.1)]
+    assert np.array_equal(slow[0][1].qdd, slow[1][1].qdd)
+    (held, a), (light, b) = (_foot_yaw_acceleration(stand, 12.0, share) for share in (1.0, 0.1))
+    for out in (a, b):
+        assert out.solved and out.eom_residual < 1e-6 and out.cone_violation <= 1e-6
+    assert held > 1.0 and abs(light) < 0.5 * held, (held, light)
+
+
+def test_spin_rates_out_of_order_are_refused(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('based_on = "default"\n[end_effectors]\nspin_from = 10.0\nspin_to = 6.0\n')
+    with pytest.raises(ValueError, match="spin_to"):
+        load_qp_settings(bad)
