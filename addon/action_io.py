@@ -16,6 +16,7 @@ import bpy
 import numpy as np
 
 from ..core.motion import Motion, Skeleton, quaternion_matrices
+from ..core.stable_math import arctan2
 
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 _INTERPOLATION = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items
@@ -214,7 +215,7 @@ def quaternions_to_axis_angle(q: np.ndarray) -> np.ndarray:
     latest = np.maximum.accumulate(np.where(defined, frame, -1), axis=0)
     source = np.where(latest >= 0, latest, np.argmax(defined, axis=0))
     axis = np.take_along_axis(axis, source[..., None], axis=0)
-    angle = 2.0 * np.arctan2(sin_half, q[..., 0])
+    angle = 2.0 * arctan2(sin_half, q[..., 0])
     sign = _continuity_signs(np.sum(axis[1:] * axis[:-1], axis=-1) < 0)
     angle = np.unwrap(angle * sign, axis=0)
     return np.concatenate([angle[..., None], axis * sign[..., None]], -1)
@@ -435,16 +436,16 @@ def _matrix_to_euler_pair(m: np.ndarray, order: str) -> tuple[np.ndarray, np.nda
     parity = 1.0 if order in ("XYZ", "YZX", "ZXY") else -1.0
     cy = np.hypot(m[..., i, i], m[..., j, i])
     regular = cy > 16.0 * np.finfo(np.float32).eps
-    b1 = np.arctan2(-parity * m[..., k, i], cy)
+    b1 = arctan2(-parity * m[..., k, i], cy)
     a1 = np.where(
         regular,
-        np.arctan2(parity * m[..., k, j], m[..., k, k]),
-        np.arctan2(-parity * m[..., j, k], m[..., j, j]),
+        arctan2(parity * m[..., k, j], m[..., k, k]),
+        arctan2(-parity * m[..., j, k], m[..., j, j]),
     )
-    c1 = np.where(regular, np.arctan2(parity * m[..., j, i], m[..., i, i]), 0.0)
-    a2 = np.where(regular, np.arctan2(-parity * m[..., k, j], -m[..., k, k]), a1)
-    b2 = np.where(regular, np.arctan2(-parity * m[..., k, i], -cy), b1)
-    c2 = np.where(regular, np.arctan2(-parity * m[..., j, i], -m[..., i, i]), c1)
+    c1 = np.where(regular, arctan2(parity * m[..., j, i], m[..., i, i]), 0.0)
+    a2 = np.where(regular, arctan2(-parity * m[..., k, j], -m[..., k, k]), a1)
+    b2 = np.where(regular, arctan2(-parity * m[..., k, i], -cy), b1)
+    c2 = np.where(regular, arctan2(-parity * m[..., j, i], -m[..., i, i]), c1)
     first, second = np.empty((*m.shape[:-2], 3)), np.empty((*m.shape[:-2], 3))
     first[..., i], first[..., j], first[..., k] = a1, b1, c1
     second[..., i], second[..., j], second[..., k] = a2, b2, c2

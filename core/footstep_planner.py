@@ -40,6 +40,7 @@ from .leg_ik import LegIK
 from .point_kinematics import point_tracks
 from .presets import Field, load_named
 from .reference import Reference
+from .stable_math import arctan2
 
 SIDES = ("left", "right")
 _WEIGHTS = {k: Field(float, low=0.0) for k in ("theta", "velocity", "theta_rate")} | {
@@ -497,7 +498,7 @@ def foot_heading(toe: np.ndarray, heel: np.ndarray) -> np.ndarray:
     """Yaw [rad] of heel -> toe on the ground, unwrapped over frames (axis 0), from world points
     toe and heel (F, ..., 3) [m]: (F, ...)."""
     ahead = toe[..., :2] - heel[..., :2]
-    return np.unwrap(np.arctan2(ahead[..., 1], ahead[..., 0]), axis=0)
+    return np.unwrap(arctan2(ahead[..., 1], ahead[..., 0]), axis=0)
 
 
 def _turned_xy(point: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarray:

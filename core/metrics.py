@@ -92,6 +92,7 @@ from .ghost_force import ghost_force
 from .inspection import foot_points, frame_trajectories
 from .presets import PRESETS_DIR, Field, load_preset
 from .reference import tangent_derivatives
+from .stable_math import arctan2
 
 METRICS_PRESET = PRESETS_DIR / "metrics" / "default.toml"
 SCHEMA: dict[str, Any] = {
@@ -227,7 +228,7 @@ def align_vertical(target: np.ndarray, moving: np.ndarray) -> np.ndarray:
     a, b = target[..., :2] - t_mid, moving[..., :2] - m_mid
     sin = np.sum(a[..., 1] * b[..., 0] - a[..., 0] * b[..., 1], axis=1)
     cos = np.sum(a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1], axis=1)
-    theta = np.arctan2(sin, cos)[:, None]
+    theta = arctan2(sin, cos)[:, None]
     out = moving.copy()
     out[..., 0] = np.cos(theta) * b[..., 0] - np.sin(theta) * b[..., 1] + t_mid[..., 0]
     out[..., 1] = np.sin(theta) * b[..., 0] + np.cos(theta) * b[..., 1] + t_mid[..., 1]

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from .character import Character, bone_frames, kinematic_model, segment_rotations
 from .motion import Motion
+from .stable_math import arctan2
 
 _UNIVERSAL_SWEEPS = 20  # alternating solves; each one is exact, a few reach 1e-9 rad
 
@@ -147,7 +148,7 @@ def project_hinge(quat: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.nd
     """Swing-twist: twist angles (F,) [rad] about `axis` of quaternions (F, 4) (x, y, z, w, w >= 0)
     and the swing left over (F,) [rad]."""
     along, w = quat[:, :3] @ axis, quat[:, 3]
-    angle = np.unwrap(2.0 * np.arctan2(along, w))
+    angle = np.unwrap(2.0 * arctan2(along, w))
     return angle, 2.0 * np.arccos(np.clip(np.hypot(along, w), 0.0, 1.0))
 
 
@@ -160,12 +161,12 @@ def project_universal(quat: np.ndarray, a1: np.ndarray, a2: np.ndarray) -> tuple
     t2 = np.zeros(len(quat))
     for _ in range(_UNIVERSAL_SWEEPS):
         rest = _product(_about(a1, -t1), target)
-        t2 = 2.0 * np.arctan2(rest[:, :3] @ a2, rest[:, 3])
+        t2 = 2.0 * arctan2(rest[:, :3] @ a2, rest[:, 3])
         rest = _product(target, _about(a2, -t2))
-        t1 = 2.0 * np.arctan2(rest[:, :3] @ a1, rest[:, 3])
+        t1 = 2.0 * arctan2(rest[:, :3] @ a1, rest[:, 3])
     t1, t2 = (np.unwrap(_wrap(t)) for t in (t1, t2))
     left = _product(_about(a2, -t2), _product(_about(a1, -t1), target))  # fitted^-1 target
-    angle = 2.0 * np.arctan2(np.linalg.norm(left[:, :3], axis=1), np.abs(left[:, 3]))
+    angle = 2.0 * arctan2(np.linalg.norm(left[:, :3], axis=1), np.abs(left[:, 3]))
     return np.column_stack([t1, t2]), angle
 
 
