@@ -3,15 +3,17 @@
     uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N] [--jobs N] [--simulation NAME]
 
 A walk (the project's own procedural walk without its turn, or a BVH given with --clip) is cleaned
-with Case 1; at frame N (default: the left foot's first lift-off after one second, so a push to
-the left meets the foot that can step that way) the simulation receives an impulse J [N s] at the
-root, forward (along the walking direction) or sideways (to the left), and runs on for `WINDOW`
-seconds. The character survives when no frame in that window is re-synced (fall or failed step)
-that the same clean without the push does not re-sync too. For the planner on and off, impulses
-from 10 to 150 N s in steps of 10 are tried; the table gives the largest impulse below which every
-one was survived, and whether 40 N s (the issue's test, for 70 kg) is. The last column counts the
-re-syncs up to the clip's end instead (a fall seen after the window, or a drift still going when the
-clip ends, is a push not recovered from), trying impulses upwards until the first one that fails.
+with Case 1; at frame N (default: the left foot's first lift-off after one second, so a push to the
+left meets the foot that can step that way) the simulation receives an impulse J [N s] at the root,
+forward (along the walking direction) or sideways (to the left), and runs on to the clip's end. The
+character survives when no re-sync (fall or failed step) that the same clean without the push does
+not have starts in the `WINDOW` seconds after the push: a re-sync starts at its drift's onset, so a
+body that leaves the mocap's path in the window and falls just after it has not survived. For the
+planner on and off, impulses from 10 to 150 N s in steps of 10 are tried; the table gives the
+largest impulse below which every one was survived, and whether 40 N s (the issue's test, for 70 kg)
+is. The last column counts the re-syncs up to the clip's end instead (a fall that starts after the
+window, or a drift still going when the clip ends, is a push not recovered from), trying impulses
+upwards until the first one that fails.
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ def resyncs_after(
     to_end: bool = False,
     simulation: str = "default",
 ) -> set[int]:
-    """Frames re-synced in the window after a push of `impulse` [N s, world] at `frame` (with
+    """Frames re-synced from in the window after a push of `impulse` [N s, world] at `frame` (with
     `to_end`, up to the clip's end: a fall seen later, or a drift still going at the end, counts)."""
     return _resynced_in_window_and_to_end(motion, planner, frame, impulse, to_end, simulation)[
         1 if to_end else 0
@@ -77,15 +79,15 @@ def _resynced_in_window_and_to_end(
     to_end: bool,
     simulation: str = "default",
 ) -> tuple[set[int], set[int] | None]:
-    """One clean pushed at `frame`: the frames re-synced from it in the window, and (with `to_end`,
-    the same clean run on) up to the clip's end."""
+    """One clean pushed at `frame` and run on to the clip's end: the frames re-synced from that lie
+    in the window (a drift that starts there and falls after it counts), and (with `to_end`) all
+    from the push on."""
     cleaner = pushed(motion, planner, frame, impulse, simulation)
-    window = {f for f in cleaner.simulation.result.resynced if f >= frame}
-    if not to_end:
-        return window, None
     while not cleaner.done:
         cleaner.advance(50)
-    return window, {f for f in cleaner.simulation.result.resynced if f >= frame}
+    after = {f for f in cleaner.simulation.result.resynced if f >= frame}
+    window = {f for f in after if f <= frame + round(WINDOW * motion.fps)}
+    return window, after if to_end else None
 
 
 def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
