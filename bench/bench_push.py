@@ -64,8 +64,9 @@ def resyncs_after(
     to_end: bool = False,
     simulation: str = "default",
 ) -> set[int]:
-    """Frames re-synced from in the window after a push of `impulse` [N s, world] at `frame` (with
-    `to_end`, up to the clip's end: a fall seen later, or a drift still going at the end, counts)."""
+    """The frames re-synced from (each a drift's onset) within the window after a push of `impulse`
+    [N s, world] at `frame`, the clean run on to the clip's end (with `to_end`, every one from the
+    push on: a fall that starts later, or a drift still going at the end, counts)."""
     return _resynced_in_window_and_to_end(motion, planner, frame, impulse, to_end, simulation)[
         1 if to_end else 0
     ]

@@ -5,8 +5,8 @@ AVX-512 SIMD loops, and falls back to a scalar loop that rounds about a third of
 other way in the last bit when an input may overlap the output. For a strided input (a column
 such as `quat[:, 3]`) it counts the input's memory range in whole strides, past its last element,
 so a freshly allocated output that the allocator happens to place right behind the input's array
-takes the scalar loop: the same call on the same values gave two results, one clean in about ten
-on this machine, and the clean's result moved by up to 2e-13 rad. Contiguous inputs have an exact
+takes the scalar loop: the same call on the same values gave two results, and about one clean in
+ten on this machine moved by up to 2.4e-13 in its configurations. Contiguous inputs have an exact
 range, which no other array overlaps.
 """
 
