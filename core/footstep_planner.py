@@ -511,9 +511,10 @@ def _turned_xy(point: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarra
 
 
 def _turned(placement: pin.SE3, angle: float, centre: np.ndarray) -> pin.SE3:
-    """A world placement turned by `angle` [rad] about the vertical through `centre` (2,) [m].
-    (Its translation is set from `_turned_xy`: written as one SE3 about the centre, Case 2
-    cleans differed from run to run by up to 2e-13 in q, and a clean is deterministic.)"""
+    """A world placement turned by `angle` [rad] about the vertical through `centre` (2,) [m]; its
+    translation turned by `_turned_xy`, as the held pivots are. (This once blamed the one-SE3 form
+    for Case 2 cleans differing from run to run; numpy's arctan2 did that, core/stable_math.py. The
+    one-SE3 form is as repeatable, but rounds Case 2's results otherwise in the last bits.)"""
     if angle == 0.0:
         return placement
     turn = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, angle), np.zeros(3))
