@@ -5,30 +5,40 @@
 A walk (the project's own procedural walk without its turn, or a BVH given with --clip) is cleaned
 with Case 1; at frame N (default: the left foot's first lift-off after one second, so a push to the
 left meets the foot that can step that way) the simulation receives an impulse J [N s] at the root,
-forward (along the walking direction) or sideways (to the left), and runs on to the clip's end. The
-character survives when no re-sync (fall or failed step) that the same clean without the push does
+forward (along the walking direction), backward or sideways (to the left), and runs on to the clip's
+end. The character survives when no re-sync (fall or failed step) that the same clean without the push does
 not have starts in the `WINDOW` seconds after the push: a re-sync starts at its drift's onset, so a
 body that leaves the mocap's path in the window and falls just after it has not survived. For the
 planner on and off, impulses from 10 to 150 N s in steps of 10 are tried; the table gives the
 largest impulse below which every one was survived, and whether 40 N s (the issue's test, for 70 kg)
 is. The last column counts the re-syncs up to the clip's end instead (a fall that starts after the
 window, or a drift still going when the clip ends, is a push not recovered from), trying impulses
-upwards until the first one that fails.
+upwards until the first one that fails. The unpushed clean's own re-syncs from the push frame on are
+listed too: a push is judged against them, so a clean that re-syncs without a push says little.
+
+Where 40 N s is not survived, the same push is simulated again with the fall limits off, and the
+table says how the body falls: the first frame after the push at which it is past the simulation's
+fall limits (its root further from the mocap's than `distance`, or its centre of mass lower than
+the mocap's by `height`, presets/simulation [fall]), and where its root is then against the mocap's,
+along and across the walk (a body can fall behind its mocap as well as over).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 from machine import machine_line
 
 from foot_contact_physics.core.motion import Motion
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings
 from foot_contact_physics.core.procedural_walk import procedural_walk
+from foot_contact_physics.core.simulate import load_simulation_settings
 
 
 def walk(clip: str | None) -> Motion:
@@ -100,15 +110,59 @@ def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
     return np.array([d[0], d[1], 0.0])
 
 
+DIRECTIONS = ("forward", "backward", "sideways")
+
+
+def push_direction(motion: Motion, frame: int, name: str) -> np.ndarray:
+    """The unit push (3,) [world] of DIRECTIONS' `name` at `frame`: along the walk, against it, or to
+    its left."""
+    if name == "backward":
+        return -direction(motion, frame, sideways=False)
+    return direction(motion, frame, sideways=name == "sideways")
+
+
 IMPULSES = np.arange(10.0, 151.0, 10.0)  # [N s]
+ISSUE_IMPULSE = 40.0  # [N s] the issue's test, for 70 kg
 
 
-def largest(args: tuple) -> tuple[str, bool, float, bool, float]:
-    """(direction, planner on, largest impulse below which all were survived in the window,
-    whether 40 N s was, the same largest impulse counting re-syncs up to the clip's end)."""
-    clip, planner, frame, sideways, simulation = args
+def how_it_falls(
+    motion: Motion, planner: bool, frame: int, impulse: np.ndarray, simulation: str = "default"
+) -> tuple[int, float, float, float] | None:
+    """The push of `impulse` [N s, world] at `frame` simulated with the fall limits off: (frames after
+    the push at which the body is first past the preset's fall limits, its root's offset from the
+    mocap's along and across the walk [m] then (across: to the walk's left), its centre of mass's sink
+    below the mocap's [m]), or None when it never is."""
+    limits = load_simulation_settings(simulation)["fall"]
+    base = str(Path(simulation).resolve()) if simulation.endswith(".toml") else simulation
+    with tempfile.TemporaryDirectory() as folder:
+        preset = Path(folder) / "no_fall_limits.toml"
+        keys = ("height", "distance", "onset_height", "onset_distance")
+        limits_off = "".join(f"{key} = 1e3\n" for key in keys)
+        preset.write_text(f'based_on = "{base}"\n[fall]\n{limits_off}')
+        cleaner = pushed(motion, planner, frame, impulse, str(preset))
+        while not cleaner.done:
+            cleaner.advance(50)
+    q, reference = cleaner.simulation.result.q, cleaner.reference.q
+    model = cleaner.character.model
+    data = model.createData()
+    forward = direction(motion, frame, sideways=False)[:2]
+    left = np.array([-forward[1], forward[0]])
+    for f in range(frame, len(q)):
+        sink = pin.centerOfMass(model, data, reference[f])[2] - pin.centerOfMass(model, data, q[f])[2]
+        offset = q[f, :3] - reference[f, :3]
+        if sink > limits["height"] or np.linalg.norm(offset) > limits["distance"]:
+            return f - frame, float(offset[:2] @ forward), float(offset[:2] @ left), float(sink)
+    return None
+
+
+def largest(args: tuple) -> tuple:
+    """(direction, planner on, largest impulse below which all were survived in the window, whether
+    ISSUE_IMPULSE was, the same largest impulse counting re-syncs up to the clip's end, the unpushed
+    clean's re-syncs from the push frame on, and `how_it_falls` at ISSUE_IMPULSE when it was not
+    survived to the end)."""
+    clip, planner, frame, name, simulation = args
     motion = walk(clip)
-    unit = direction(motion, frame, sideways)
+    unit = push_direction(motion, frame, name)
     baseline, whole = _resynced_in_window_and_to_end(motion, planner, frame, 0 * unit, True, simulation)
     survived, to_end, counting = [], 0.0, True
     for j in IMPULSES:  # in increasing order: to the end only up to the first that is not survived
@@ -116,8 +170,11 @@ def largest(args: tuple) -> tuple[str, bool, float, bool, float]:
         survived.append(window <= baseline)
         counting = counting and rest <= whole
         to_end = float(j) if counting else to_end
-    at_40 = bool(survived[int(np.flatnonzero(IMPULSES == 40.0)[0])])
-    return ("sideways" if sideways else "forward", planner, _below(survived), at_40, to_end)
+    at_issue = bool(survived[int(np.flatnonzero(IMPULSES == ISSUE_IMPULSE)[0])])
+    fall = None
+    if to_end < ISSUE_IMPULSE:
+        fall = how_it_falls(motion, planner, frame, ISSUE_IMPULSE * unit, simulation)
+    return name, planner, _below(survived), at_issue, to_end, sorted(whole), fall
 
 
 def _below(survived: list[bool]) -> float:
@@ -143,20 +200,34 @@ def main() -> None:
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     a = parser.parse_args()
     frame = a.frame if a.frame is not None else push_frame(walk(a.clip))
-    runs = [(a.clip, p, frame, side, a.simulation) for p in (True, False) for side in (False, True)]
+    runs = [(a.clip, p, frame, name, a.simulation) for p in (True, False) for name in DIRECTIONS]
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = list(pool.map(largest, runs))
+    fps = walk(a.clip).fps
     print(machine_line())
     print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}, simulation {a.simulation}")
     print()
     print(
         "| direction | planner | every impulse up to [N s] survived (1 s) | survives 40 N s (1 s) "
-        "| ... survived to the clip's end [N s] |"
+        "| ... survived to the clip's end [N s] | unpushed re-syncs | 40 N s without fall limits |"
     )
-    print("|---|---|---:|---|---:|")
-    for side, planner, value, ok, to_end in rows:
+    print("|---|---|---:|---|---:|---|---|")
+    for name, planner, value, ok, to_end, baseline, fall in rows:
         survives = "yes" if ok else "no"
-        print(f"| {side} | {'on' if planner else 'off'} | {value:.0f} | {survives} | {to_end:.0f} |")
+        unpushed = ", ".join(str(f) for f in baseline) or "none"
+        if fall is None:
+            falls = "stands" if to_end < ISSUE_IMPULSE else ""
+        else:
+            after, along, across, sink = fall
+            height = f"{100 * abs(sink):.0f} cm {'below' if sink > 0 else 'above'}"
+            falls = (
+                f"past a fall limit {after / fps:.2f} s after the push: root {100 * along:+.0f} cm along "
+                f"and {100 * across:+.0f} cm across the walk from the mocap's, centre of mass {height} it"
+            )
+        print(
+            f"| {name} | {'on' if planner else 'off'} | {value:.0f} | {survives} | {to_end:.0f} "
+            f"| {unpushed} | {falls} |"
+        )
 
 
 if __name__ == "__main__":
