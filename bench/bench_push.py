@@ -1,10 +1,12 @@
 """Push recovery: the largest horizontal impulse at the pelvis a walking character survives.
 
-    uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N] [--jobs N] [--simulation NAME]
+    uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N ...] [--jobs N] [--simulation NAME]
 
 A walk (the project's own procedural walk without its turn, or a BVH given with --clip) is cleaned
-with Case 1; at frame N (default: the left foot's first lift-off after one second, so a push to the
-left meets the foot that can step that way) the simulation receives an impulse J [N s] at the root,
+with Case 1; at frame N (by default the left foot's first lift-off after one second, so a push to the
+left meets the foot that can step that way, and `SPREAD` frames before and after it: the limits
+hang on the push's timing, and the first table gives the smallest over the frames, the second each
+frame's) the simulation receives an impulse J [N s] at the root,
 forward (along the walking direction), backward or sideways (to the left), and runs on to the clip's
 end. The character survives when no re-sync (fall or failed step) that the same clean without the
 push does not have starts in the `WINDOW` seconds after the push: a re-sync starts at its drift's
@@ -193,42 +195,76 @@ def push_frame(motion: Motion) -> int:
     return int(lifts[0]) if len(lifts) else start
 
 
+SPREAD = 2  # [frames] by default the push also comes this much earlier and later: the limits hang on it
+
+
+def _fall_text(fall: tuple | None, to_end: float, fps: float) -> str:
+    """The table's last cell: how a failed ISSUE_IMPULSE falls (`how_it_falls`)."""
+    if fall is None:
+        return "stands" if to_end < ISSUE_IMPULSE else ""
+    after, along, across, sink = fall
+    height = f"{100 * abs(sink):.0f} cm {'below' if sink > 0 else 'above'}"
+    return (
+        f"past a fall limit {after / fps:.2f} s after the push: root {100 * along:+.0f} cm along "
+        f"and {100 * across:+.0f} cm across the walk from the mocap's, centre of mass {height} it"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clip")
-    parser.add_argument("--frame", type=int)
+    parser.add_argument(
+        "--frame", type=int, nargs="+", help=f"push frames (default: push_frame and {SPREAD} either side)"
+    )
     parser.add_argument("--jobs", type=int, default=os.cpu_count())
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     a = parser.parse_args()
-    frame = a.frame if a.frame is not None else push_frame(walk(a.clip))
-    runs = [(a.clip, p, frame, name, a.simulation) for p in (True, False) for name in DIRECTIONS]
+    if a.frame:
+        frames = a.frame
+    else:
+        middle = push_frame(walk(a.clip))
+        frames = [middle - SPREAD, middle, middle + SPREAD]
+    keys = [(p, name) for p in (True, False) for name in DIRECTIONS]
+    cases = [(frame, p, name) for frame in frames for p, name in keys]
     with ProcessPoolExecutor(a.jobs) as pool:
-        rows = list(pool.map(largest, runs))
+        results = pool.map(largest, [(a.clip, p, frame, name, a.simulation) for frame, p, name in cases])
+        rows = dict(zip(cases, results, strict=True))
     fps = walk(a.clip).fps
     print(machine_line())
-    print(f"Push at frame {frame} of {a.clip or 'the procedural walk'}, simulation {a.simulation}")
+    listed = ", ".join(str(f) for f in frames)
+    print(f"Pushes at frames {listed} of {a.clip or 'the procedural walk'}, simulation {a.simulation}")
+    print()
+    print("Every push frame (the smallest limit over them):")
     print()
     print(
         "| direction | planner | every impulse up to [N s] survived (1 s) | survives 40 N s (1 s) "
-        "| ... survived to the clip's end [N s] | unpushed re-syncs | 40 N s without fall limits |"
+        "| ... survived to the clip's end [N s] | unpushed re-syncs |"
     )
-    print("|---|---|---:|---|---:|---|---|")
-    for name, planner, value, ok, to_end, baseline, fall in rows:
-        survives = "yes" if ok else "no"
-        unpushed = ", ".join(str(f) for f in baseline) or "none"
-        if fall is None:
-            falls = "stands" if to_end < ISSUE_IMPULSE else ""
-        else:
-            after, along, across, sink = fall
-            height = f"{100 * abs(sink):.0f} cm {'below' if sink > 0 else 'above'}"
-            falls = (
-                f"past a fall limit {after / fps:.2f} s after the push: root {100 * along:+.0f} cm along "
-                f"and {100 * across:+.0f} cm across the walk from the mocap's, centre of mass {height} it"
-            )
-        print(
-            f"| {name} | {'on' if planner else 'off'} | {value:.0f} | {survives} | {to_end:.0f} "
-            f"| {unpushed} | {falls} |"
+    print("|---|---|---:|---|---:|---|")
+    for p, name in keys:
+        cells = [rows[(frame, p, name)] for frame in frames]
+        value = min(c[2] for c in cells)
+        survives = "yes" if all(c[3] for c in cells) else "no"
+        to_end = min(c[4] for c in cells)
+        unpushed = "; ".join(
+            f"{frame}: {', '.join(str(f) for f in c[5]) or 'none'}"
+            for frame, c in zip(frames, cells, strict=True)
         )
+        print(f"| {name} | {'on' if p else 'off'} | {value:.0f} | {survives} | {to_end:.0f} | {unpushed} |")
+    print()
+    print("Per push frame (the limits, and how a 40 N s not survived to the end falls without fall limits):")
+    print()
+    print(
+        "| frame | direction | planner | survived (1 s) [N s] | to the end [N s] | 40 N s, fall limits off |"
+    )
+    print("|---|---|---|---:|---:|---|")
+    for frame in frames:
+        for p, name in keys:
+            _, _, value, _, to_end, _, fall = rows[(frame, p, name)]
+            print(
+                f"| {frame} | {name} | {'on' if p else 'off'} | {value:.0f} | {to_end:.0f} "
+                f"| {_fall_text(fall, to_end, fps)} |"
+            )
 
 
 if __name__ == "__main__":
