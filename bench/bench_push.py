@@ -3,21 +3,21 @@
     uv run --no-sync python bench/bench_push.py [--clip PATH] [--frame N ...] [--jobs N] [--simulation NAME]
 
 A walk (the project's own procedural walk without its turn, or a BVH given with --clip) is cleaned
-with Case 1; at frame N (by default the left foot's first lift-off after one second, so a push to the
-left meets the foot that can step that way, and `SPREAD` frames before and after it: the limits
-hang on the push's timing, and the first table gives the smallest over the frames, the second each
-frame's) the simulation receives an impulse J [N s] at the root,
-forward (along the walking direction), backward or sideways (to the left), and runs on to the clip's
-end. The character survives when no re-sync (fall or failed step) that the same clean without the
-push does not have starts in the `WINDOW` seconds after the push: a re-sync starts at its drift's
-onset, so a body that leaves the mocap's path in the window and falls just after it has not
-survived. For the planner on and off, impulses from 10 to 150 N s in steps of 10 are tried; the
-table gives the largest impulse below which every one was survived, and whether 40 N s (the issue's
-test, for 70 kg) is. The last column counts the re-syncs up to the clip's end instead (a fall that
-starts after the window, or a drift still going when the clip ends, is a push not recovered from),
-trying impulses upwards until the first one that fails. The unpushed clean's own re-syncs from the
-push frame on are listed too: a push is judged against them, so a clean that re-syncs without a push
-says little.
+with Case 1; at frame N the simulation receives an impulse J [N s] at the root, forward (along the
+walking direction), backward or sideways (to the left), and runs on to the clip's end. By default N
+is the left foot's first lift-off after one second (so a push to the left meets the foot that can
+step that way) and `SPREAD` frames before and after it: the limits hang on the push's timing, so
+the first table gives the smallest limit over the frames and the second each frame's. The
+character survives when no re-sync (fall or failed step) that the same clean without the push does
+not have starts in the `WINDOW` seconds after the push: a re-sync starts at its drift's onset, so a
+body that leaves the mocap's path in the window and falls just after it has not survived. For the
+planner on and off, impulses from 10 to 150 N s in steps of 10 are tried; the tables give the
+largest impulse below which every one was survived, and whether 40 N s (the issue's test, for
+70 kg) is. The "to the clip's end" column counts the re-syncs up to the clip's end instead (a fall
+that starts after the window, or a drift still going when the clip ends, is a push not recovered
+from), trying impulses upwards until the first one that fails. The unpushed clean's own re-syncs
+from the push frame on are listed too: a push is judged against them, so a clean that re-syncs
+without a push says little.
 
 Where 40 N s is not survived to the clip's end, the same push is simulated again with the fall
 limits off, and the table says how the body falls: the first frame after the push at which it is past
