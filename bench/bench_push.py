@@ -104,12 +104,18 @@ def _resynced_in_window_and_to_end(
     return window, after if to_end else None
 
 
-def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
-    cleaner = Cleaner(motion, CleanSettings(planner=False))
-    q = cleaner.reference.q
+def walk_axes(q: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, left) (2,) [world, horizontal unit vectors]: the walk's direction at `frame`, from
+    the reference's root positions `q` (F, nq) 5 frames either side, and its left."""
     forward = q[min(frame + 5, len(q) - 1), :2] - q[max(frame - 5, 0), :2]
     forward /= np.linalg.norm(forward)
-    d = np.array([-forward[1], forward[0]]) if sideways else forward
+    return forward, np.array([-forward[1], forward[0]])
+
+
+def direction(motion: Motion, frame: int, sideways: bool) -> np.ndarray:
+    """The unit push (3,) [world] along the walk at `frame`, or (`sideways`) to its left."""
+    forward, left = walk_axes(Cleaner(motion, CleanSettings(planner=False)).reference.q, frame)
+    d = left if sideways else forward
     return np.array([d[0], d[1], 0.0])
 
 
@@ -148,8 +154,7 @@ def how_it_falls(
     q, reference = cleaner.simulation.result.q, cleaner.reference.q
     model = cleaner.character.model
     data = model.createData()
-    forward = direction(motion, frame, sideways=False)[:2]
-    left = np.array([-forward[1], forward[0]])
+    forward, left = walk_axes(reference, frame)
     for f in range(frame, len(q)):
         sink = pin.centerOfMass(model, data, reference[f])[2] - pin.centerOfMass(model, data, q[f])[2]
         offset = q[f, :3] - reference[f, :3]
@@ -219,17 +224,18 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=os.cpu_count())
     parser.add_argument("--simulation", default="default", help="simulation preset (e.g. paper)")
     a = parser.parse_args()
+    motion = walk(a.clip)
     if a.frame:
         frames = a.frame
     else:
-        middle = push_frame(walk(a.clip))
+        middle = push_frame(motion)
         frames = [middle - SPREAD, middle, middle + SPREAD]
     keys = [(p, name) for p in (True, False) for name in DIRECTIONS]
     cases = [(frame, p, name) for frame in frames for p, name in keys]
     with ProcessPoolExecutor(a.jobs) as pool:
         results = pool.map(largest, [(a.clip, p, frame, name, a.simulation) for frame, p, name in cases])
         rows = dict(zip(cases, results, strict=True))
-    fps = walk(a.clip).fps
+    fps = motion.fps
     print(machine_line())
     listed = ", ".join(str(f) for f in frames)
     print(f"Pushes at frames {listed} of {a.clip or 'the procedural walk'}, simulation {a.simulation}")
