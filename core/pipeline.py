@@ -38,10 +38,10 @@ from .metrics import (
 from .motion import Motion
 from .pose_from_model import motion_from_configurations
 from .reference import Reference, build_reference
+from .resync_blend import blended_into_resyncs
 from .simulate import (
     Simulation,
     SimulationResult,
-    blended_into_resyncs,
     contact_points,
     load_simulation_settings,
     point_trajectories,
@@ -233,10 +233,11 @@ class Cleaner:
             raise RuntimeError("the simulation has not reached the last frame")
         started = time.perf_counter()
         sim = self.simulation
-        q, settled = self._settled() if sim.settings["settle"]["enabled"] else (sim.result.q, None)
+        ik, down = self._legs()
+        q, settled = self._settled(ik, down) if sim.settings["settle"]["enabled"] else (sim.result.q, None)
         blend = round(sim.settings["resync_blend"] * self.reference.fps)
         q, blended = blended_into_resyncs(
-            self.character.model, q, self.reference.q, sim.result.resynced, blend
+            self.character.model, q, self.reference.q, sim.result.resynced, blend, ik, down, FOOT_SIDES
         )
         simulated = motion_from_configurations(self.character, self.clip, q)
         motion = _splice(self.source, simulated, self.first_frame, self.settings.blend_frames)
@@ -268,22 +269,27 @@ class Cleaner:
         turn = np.degrees(np.abs(planner.record.foot_turn)).max(axis=0)
         return {side: round(float(t), 1) for side, t in zip(FOOT_SIDES, turn, strict=True)}
 
-    def _settled(self) -> tuple[np.ndarray, SettleRecord]:
+    def _legs(self) -> tuple[LegIK, np.ndarray]:
+        """The legs' IK (the planner's, done with its run, or one with its settings) and (F, 2) the
+        feet the simulation's schedule has down (the planner's retimed steps included)."""
+        sim = self.simulation
+        side_of_point = np.array([FOOT_SIDES.index(p.foot) for p in sim.layout.points])
+        down = np.stack(
+            [sim.active[:, side_of_point == k].any(axis=1) for k in range(len(FOOT_SIDES))], axis=1
+        )
+        if sim.planner is not None:
+            return sim.planner.ik, down
+        settings = load_planner_settings(sim.settings["planner"])["ik"]
+        return LegIK.of(self.character, FOOT_SIDES, settings), down
+
+    def _settled(self, ik: LegIK, down: np.ndarray) -> tuple[np.ndarray, SettleRecord]:
         """The simulated configurations with their standing feet settled (core/foot_settle.py), on
         the schedule the simulation ran (the planner's retimed steps included)."""
         sim, ground = self.simulation, self.character.ground_height
         layout, result = sim.layout, sim.result
-        side_of_point = np.array([FOOT_SIDES.index(p.foot) for p in layout.points])
-        feet = side_of_point[layout.force_points]
+        feet = np.array([FOOT_SIDES.index(p.foot) for p in layout.points])[layout.force_points]
         mocap = self.positions[:, layout.force_points, 2] - ground
         reference_lowest = np.stack([mocap[:, feet == k].min(axis=1) for k in range(len(FOOT_SIDES))], axis=1)
-        down = np.stack(
-            [sim.active[:, side_of_point == k].any(axis=1) for k in range(len(FOOT_SIDES))], axis=1
-        )
-        if sim.planner is not None:  # the planner's legs' IK, done with its run, has the same settings
-            ik = sim.planner.ik
-        else:
-            ik = LegIK.of(self.character, FOOT_SIDES, load_planner_settings(sim.settings["planner"])["ik"])
         return settle_feet(
             result.q,
             result.forces,

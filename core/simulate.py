@@ -121,23 +121,6 @@ def moved_root(
     return q, v, a
 
 
-def blended_into_resyncs(
-    model: pin.Model, q: np.ndarray, target: np.ndarray, resynced: list[int], frames: int
-) -> tuple[np.ndarray, list[int]]:
-    """q (F, nq) with the `frames` frames before each re-synced frame r interpolated on the
-    configuration manifold towards `target` (F, nq, the state a re-sync starts from), by weights
-    rising to 1 at r, so that the motion does not jump there; never back past the previous re-sync.
-    Returns the blended copy and the frames it changed."""
-    out, changed, previous = q.copy(), [], 0
-    for r in sorted(set(resynced)):
-        first = max(previous, r - frames)
-        for f in range(first, r):
-            out[f] = pin.interpolate(model, q[f], target[f], (f - first + 1) / (r - first + 1))
-            changed.append(f)
-        previous = r
-    return out, changed
-
-
 @dataclass
 class SimulationResult:
     """What the simulation did, per mocap frame (F frames): state, forces and every recovery."""

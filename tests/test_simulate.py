@@ -15,9 +15,9 @@ from foot_contact_physics.core.metrics import metric_settings
 from foot_contact_physics.core.pipeline import Cleaner, CleanSettings, clean_motion
 from foot_contact_physics.core.presets import PRESETS_DIR
 from foot_contact_physics.core.procedural_walk import procedural_walk
+from foot_contact_physics.core.resync_blend import blended_into_resyncs
 from foot_contact_physics.core.simulate import (
     STEP_RATE_TOLERANCE,
-    blended_into_resyncs,
     load_simulation_settings,
     moved_root,
     substeps_per_frame,
@@ -304,20 +304,46 @@ def test_the_simulated_end_preset_keeps_a_drift_and_undoes_a_fall():
     assert root_distances(cleaner)[n - 6 :].max() < fall["distance"]
 
 
-def test_the_result_blends_into_each_resync_on_the_manifold():
-    model = pin.buildSampleModelHumanoidRandom()
-    rng = np.random.default_rng(3)
-    q = np.array([pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(9)])
-    target = np.array(
-        [pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(9)]
-    )
-    q[:, :3], target[:, :3] = rng.normal(size=(9, 3)), rng.normal(size=(9, 3))
-    out, changed = blended_into_resyncs(model, q, target, [5, 7], 3)
-    assert changed == [2, 3, 4, 5, 6]  # 3 frames before 5; before 7 only back to the re-sync at 5
-    weights = {2: 1 / 4, 3: 2 / 4, 4: 3 / 4, 5: 1 / 3, 6: 2 / 3}
-    for f in range(9):
-        expected = pin.interpolate(model, q[f], target[f], weights[f]) if f in weights else q[f]
-        np.testing.assert_allclose(out[f], expected, atol=1e-12)
+def test_the_result_runs_into_each_resync_keeping_its_own_motion():
+    """Before each re-sync the result keeps its frames' motion and takes up the state's jump: the
+    joints outside the legs by w of their error at r - 1 (w rising to 1 there), a swinging leg by
+    w^2, a planted foot held where it was, moved horizontally by w of its own error at r - 1 and
+    kept at its height; never back past the previous re-sync, the other frames untouched."""
+    cleaner = Cleaner(procedural_walk(seconds=1.0), CleanSettings())
+    model, ik = cleaner.character.model, cleaner.simulation.planner.ik
+    q = cleaner.reference.q[:12].copy()
+    rng = np.random.default_rng(4)
+    target = np.array([pin.integrate(model, x, 0.05 * rng.normal(size=model.nv)) for x in q])
+    down = np.zeros((12, 2), bool)
+    down[:, 0] = True  # the left foot planted throughout, the right one swinging
+    sides = ("left", "right")
+    out, changed = blended_into_resyncs(model, q, target, [6, 9], 3, ik, down, sides)
+    assert changed == [3, 4, 5, 6, 7, 8]  # 3 frames before 6; before 9 back to the re-sync at 6
+    for f in (0, 1, 2, 9, 10, 11):
+        np.testing.assert_array_equal(out[f], q[f])
+    legs = np.zeros(model.nv, bool)
+    for side in sides:
+        legs[ik.columns[side]] = True
+    right = np.zeros(model.nv, bool)
+    right[ik.columns["right"]] = True
+    data, foot = model.createData(), ik.feet["left"]
+
+    def left_foot(x: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, x)
+        return data.oMf[foot].translation.copy()
+
+    for r, frames in ((6, (3, 4, 5)), (9, (6, 7, 8))):
+        error = pin.difference(model, q[r - 1], target[r - 1])
+        slide = left_foot(target[r - 1]) - left_foot(q[r - 1])
+        for k, f in enumerate(frames):
+            w = (k + 1) / len(frames)
+            moved = pin.difference(model, q[f], out[f])
+            np.testing.assert_allclose(moved[~legs], w * error[~legs], atol=1e-9)
+            np.testing.assert_allclose(moved[right], w * w * error[right], atol=1e-9)
+            held = left_foot(out[f]) - left_foot(q[f])
+            np.testing.assert_allclose(held[:2], w * slide[:2], atol=2e-3)
+            assert abs(held[2]) < 2e-3
+        np.testing.assert_allclose(out[r - 1][:3], target[r - 1][:3], atol=1e-9)  # the root is there
 
 
 def test_a_resync_does_not_jump_in_the_result():
