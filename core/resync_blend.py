@@ -49,11 +49,11 @@ def blended_into_resyncs(
         if r - 1 < first:
             continue
         error = pin.difference(model, q[r - 1], target[r - 1])
-        feet_error = {}
+        ends = {side: [] for side in sides}  # each foot at r - 1: in the result, in the re-sync's state
         for placements in (q[r - 1], target[r - 1]):
             pin.framesForwardKinematics(model, data, placements)
             for side in sides:
-                feet_error.setdefault(side, []).append(data.oMf[ik.feet[side]].copy())
+                ends[side].append(data.oMf[ik.feet[side]].copy())
         for f in range(first, r):
             w = (f - first + 1) / (r - first)
             step = w * error
@@ -63,7 +63,7 @@ def blended_into_resyncs(
             held = {}
             for k, side in enumerate(sides):
                 if down[f, k]:
-                    now, (was, goes) = data.oMf[ik.feet[side]], feet_error[side]
+                    now, (was, goes) = data.oMf[ik.feet[side]], ends[side]
                     turn = pin.exp3(w * pin.log3(was.rotation.T @ goes.rotation))
                     shift = w * _HORIZONTAL * (goes.translation - was.translation)
                     held[side] = pin.SE3(now.rotation @ turn, now.translation + shift)
